@@ -1,0 +1,330 @@
+"""The one typed configuration tree of latent-mpc.
+
+Every part receives only its own slice (``Lidar(cfg.env.lidar)``, ``ReferenceMPC(cfg.mpc)``).
+All classes are frozen dataclasses: an unknown or misspelled field is a ``TypeError`` and an
+invalid value is a :class:`ConfigError` that names the field, raised before any simulator starts.
+Each field's ``help`` metadata (with its unit) is what ``python -m latent_mpc ... --help`` shows.
+
+This module imports nothing but the standard library, so ``sim`` and ``control`` can share it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message starts with the dotted field name."""
+
+
+def F(default: Any, help: str) -> Any:  # noqa: A002 - mirrors argparse's name
+    """A dataclass field with its CLI help text (which carries the unit)."""
+    return field(default=default, metadata={"help": help})
+
+
+def _check(cond: bool, name: str, msg: str, value: Any) -> None:
+    if not cond:
+        raise ConfigError(f"{name}: {msg} (got {value!r})")
+
+
+# ----------------------------------------------------------------------------------------- sim
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """The closed multi-lane ring road built by netconvert (see ``latent_mpc.sim.network``)."""
+
+    circumference_m: float = F(600.0, "length of the ring's centerline [m]")
+    lanes: int = F(3, "number of lanes, counter-clockwise traffic [-]")
+    lane_width_m: float = F(3.5, "width of one lane [m]")
+    arc_resolution_m: float = F(3.0, "length of one straight piece of the ring's polyline [m]")
+    net_file: str = F("", "use this .net.xml instead of building the ring (must be a single ring)")
+
+    def __post_init__(self) -> None:
+        _check(self.lanes >= 1, "road.lanes", "must be at least 1", self.lanes)
+        _check(self.lanes <= 8, "road.lanes", "must be at most 8", self.lanes)
+        _check(2.0 <= self.lane_width_m <= 6.0, "road.lane_width_m", "must be in [2, 6] m", self.lane_width_m)
+        _check(100.0 <= self.circumference_m <= 5000.0, "road.circumference_m", "must be in [100, 5000] m",
+               self.circumference_m)
+        radius = self.circumference_m / (2 * math.pi)
+        _check(radius > self.lanes * self.lane_width_m, "road.circumference_m",
+               "ring too small for its lanes (inner boundary radius <= 0)", self.circumference_m)
+        _check(0.5 <= self.arc_resolution_m <= 10.0, "road.arc_resolution_m", "must be in [0.5, 10] m",
+               self.arc_resolution_m)
+
+    @property
+    def half_width_m(self) -> float:
+        """Half the drivable width: the road boundary in the centerline frame is |y| = this [m]."""
+        return self.lanes * self.lane_width_m / 2.0
+
+
+@dataclass(frozen=True)
+class EgoConfig:
+    """The externally simulated ego vehicle: kinematic bicycle (paper eq. 1) + command converter.
+
+    Defaults are a Tesla Model 3. The converter f_c maps (a, delta) to (throttle, brake, steer) in
+    [0,1]x[0,1]x[-1,1] like the paper; the actuator maps those back with the gains below, so a
+    different vehicle is a different EgoConfig.
+    """
+
+    length_m: float = F(4.69, "ego body length [m]")
+    width_m: float = F(1.85, "ego body width [m]")
+    wheelbase_m: float = F(2.875, "inter-axle distance L of the bicycle model [m]")
+    v_min_mps: float = F(0.0, "minimum speed [m/s]")
+    v_max_mps: float = F(10.0, "maximum speed [m/s]")
+    a_min_mps2: float = F(-9.0, "minimum commanded acceleration [m/s^2]")
+    a_max_mps2: float = F(4.5, "maximum commanded acceleration [m/s^2]")
+    delta_max_rad: float = F(0.75, "steering limit |delta| [rad]")
+    throttle_gain_mps2: float = F(3.0, "acceleration at full throttle; f_c uses throttle = a / gain [m/s^2]")
+    brake_gain_mps2: float = F(8.0, "deceleration at full brake; f_c uses brake = -a / gain [m/s^2]")
+    steer_gain_rad: float = F(1.0, "steering angle at full steer command [rad]")
+
+    def __post_init__(self) -> None:
+        for name in ("length_m", "width_m", "wheelbase_m", "throttle_gain_mps2", "brake_gain_mps2",
+                     "steer_gain_rad", "delta_max_rad"):
+            _check(getattr(self, name) > 0, f"ego.{name}", "must be positive", getattr(self, name))
+        _check(self.wheelbase_m <= self.length_m, "ego.wheelbase_m", "must not exceed ego.length_m",
+               self.wheelbase_m)
+        _check(0.0 <= self.v_min_mps < self.v_max_mps, "ego.v_max_mps", "need 0 <= v_min < v_max",
+               (self.v_min_mps, self.v_max_mps))
+        _check(self.a_min_mps2 < 0 < self.a_max_mps2, "ego.a_max_mps2", "need a_min < 0 < a_max",
+               (self.a_min_mps2, self.a_max_mps2))
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """Geometric 2-D lidar: beams evenly spread over the field of view around the ego heading."""
+
+    beams: int = F(73, "number of beams n [-]")
+    fov_deg: float = F(180.0, "field of view, centred on the heading (-fov/2 .. +fov/2) [deg]")
+    range_m: float = F(50.0, "maximum range; a beam that hits nothing reads this [m]")
+    mount_x_m: float = F(0.0, "beam origin ahead of the ego's centre along its heading [m]")
+
+    def __post_init__(self) -> None:
+        _check(self.beams >= 1, "lidar.beams", "must be at least 1", self.beams)
+        _check(0.0 < self.fov_deg <= 360.0, "lidar.fov_deg", "must be in (0, 360] deg", self.fov_deg)
+        _check(self.range_m > 0, "lidar.range_m", "must be positive", self.range_m)
+
+
+TRAFFIC_MODES = ("full", "simplified")
+
+
+@dataclass(frozen=True)
+class VehicleType:
+    """A SUMO vehicle type of the traffic mix (realistic dimensions and speeds)."""
+
+    name: str
+    vclass: str
+    length_m: float
+    width_m: float
+    max_speed_mps: float  # desired free-flow speed, below the ego's v_max
+    accel_mps2: float
+    decel_mps2: float
+    color: str  # "r,g,b" for sumo-gui
+
+
+PASSENGER = VehicleType("passenger", "passenger", 4.69, 1.85, 7.0, 2.6, 4.5, "40,160,40")
+VAN = VehicleType("van", "delivery", 5.9, 2.05, 6.0, 2.0, 4.0, "30,120,160")
+MOTORCYCLE = VehicleType("motorcycle", "motorcycle", 2.2, 0.9, 7.5, 3.5, 6.0, "200,160,20")
+BICYCLE = VehicleType("bicycle", "bicycle", 1.7, 0.65, 4.5, 1.2, 3.0, "150,60,170")
+FULL_MIX = (PASSENGER, PASSENGER, PASSENGER, PASSENGER, VAN, VAN, MOTORCYCLE, MOTORCYCLE, BICYCLE)
+
+
+def participant_types(traffic: "TrafficConfig") -> tuple[VehicleType, ...]:
+    """Types of the participants, in spawn order: the full mix cycles, simplified is all cars."""
+    n = traffic.n_vehicles
+    if traffic.mode == "simplified":
+        return (PASSENGER,) * n
+    return tuple(FULL_MIX[i % len(FULL_MIX)] for i in range(n))
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """Participants driven by SUMO's own car-following and lane-change models."""
+
+    mode: str = F("full", "'full' = 9 mixed participants, 'simplified' = 6 identical cars (Table I)")
+    count: int = F(-1, "number of participants; -1 takes the mode's default (9 or 6) [-]")
+    spawn_min_ahead_m: float = F(15.0, "nearest spawn distance ahead of the ego along the ring [m]")
+    spawn_max_ahead_m: float = F(135.0, "farthest spawn distance ahead of the ego along the ring [m]")
+    min_gap_m: float = F(4.0, "minimum bumper gap between spawned vehicles in one lane [m]")
+    speed_scale: float = F(1.0, "multiplies every type's desired speed [-]")
+
+    def __post_init__(self) -> None:
+        _check(self.mode in TRAFFIC_MODES, "traffic.mode", f"must be one of {TRAFFIC_MODES}", self.mode)
+        _check(self.count >= -1, "traffic.count", "must be >= 0, or -1 for the mode default", self.count)
+        _check(0.0 <= self.spawn_min_ahead_m < self.spawn_max_ahead_m, "traffic.spawn_max_ahead_m",
+               "need 0 <= spawn_min_ahead_m < spawn_max_ahead_m", (self.spawn_min_ahead_m, self.spawn_max_ahead_m))
+        _check(self.min_gap_m >= 0, "traffic.min_gap_m", "must be >= 0", self.min_gap_m)
+        _check(0.1 <= self.speed_scale <= 3.0, "traffic.speed_scale", "must be in [0.1, 3]", self.speed_scale)
+
+    @property
+    def n_vehicles(self) -> int:
+        """Participants actually spawned."""
+        if self.count >= 0:
+            return self.count
+        return 9 if self.mode == "full" else 6
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Start, goal and limits of one episode."""
+
+    max_steps: int = F(500, "time limit in steps (500 x 0.1 s = 50 s) [-]")
+    goal_distance_m: float = F(275.0, "goal distance ahead of the start along the centerline [m]")
+    start_speed_mps: float = F(0.0, "ego speed at reset [m/s]")
+    start_lane: int = F(-1, "ego lane at reset (0 = outermost); -1 draws one at random [-]")
+    offroad_end_m: float = F(0.5, "episode ends 'off_road' once the footprint is this far past the boundary [m]")
+
+    def __post_init__(self) -> None:
+        _check(self.max_steps >= 1, "episode.max_steps", "must be at least 1", self.max_steps)
+        _check(self.goal_distance_m > 0, "episode.goal_distance_m", "must be positive", self.goal_distance_m)
+        _check(self.start_speed_mps >= 0, "episode.start_speed_mps", "must be >= 0", self.start_speed_mps)
+        _check(self.start_lane >= -1, "episode.start_lane", "must be >= 0, or -1 for random", self.start_lane)
+        _check(self.offroad_end_m >= 0, "episode.offroad_end_m", "must be >= 0", self.offroad_end_m)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
+
+    collision: float = F(-100.0, "r_coll, once on collision [-]")
+    timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
+    steer_weight: float = F(1.0, "r_steer = -weight * |delta| each step [1/rad]")
+    road_weight: float = F(1.0, "r_road = -weight * |y - y_bound| while the footprint is off the road [1/m]")
+    speed_bonus: bool = F(True, "r_speed: add the episode's mean speed on reaching the goal")
+
+
+@dataclass(frozen=True)
+class SumoConfig:
+    """Options handed to SUMO."""
+
+    collision_action: str = F("warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
+    extra_args: str = F("", "further SUMO options, space separated")
+    fcd_output: str = F("", "write SUMO fcd-output (for sumo-gui replay) to this file")
+
+    def __post_init__(self) -> None:
+        _check(self.collision_action in ("none", "warn", "teleport", "remove"), "sumo.collision_action",
+               "must be none|warn|teleport|remove", self.collision_action)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything the driving environment needs; ``step_s`` is the one step length of the platform."""
+
+    step_s: float = F(0.1, "simulation and MPC step d_t [s]")
+    road: RoadConfig = field(default_factory=RoadConfig)
+    ego: EgoConfig = field(default_factory=EgoConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    sumo: SumoConfig = field(default_factory=SumoConfig)
+
+    def __post_init__(self) -> None:
+        _check(0.01 <= self.step_s <= 1.0, "step_s", "must be in [0.01, 1] s", self.step_s)
+        _check(self.episode.start_lane < self.road.lanes, "episode.start_lane", "must be < road.lanes",
+               self.episode.start_lane)
+        _check(self.episode.start_speed_mps <= self.ego.v_max_mps, "episode.start_speed_mps",
+               "must not exceed ego.v_max_mps", self.episode.start_speed_mps)
+        _check(self.traffic.spawn_max_ahead_m < self.road.circumference_m - 20.0, "traffic.spawn_max_ahead_m",
+               "must leave 20 m behind the ego on the ring", self.traffic.spawn_max_ahead_m)
+        # Density: every participant needs its length plus a gap inside the spawn window.
+        types = participant_types(self.traffic)
+        need = sum(t.length_m + self.traffic.min_gap_m for t in types)
+        window = (self.traffic.spawn_max_ahead_m - self.traffic.spawn_min_ahead_m) * self.road.lanes
+        _check(need <= 0.6 * window, "traffic.count",
+               f"{len(types)} participants need {need:.0f} m of lane but the spawn window "
+               f"holds {window:.0f} m (x0.6 packing); lower the count or widen the window", self.traffic.count)
+
+
+# ------------------------------------------------------------------------------------- control
+
+SOLVERS = ("paper", "fast", "authors")
+
+
+@dataclass(frozen=True)
+class DecisionRanges:
+    """Lower/upper bounds of the decision vector z (Table II)."""
+
+    x_ref_m: tuple[float, float] = F((-40.0, 20.0), "x_ref, an offset added to the current x [m]")
+    y_ref_m: tuple[float, float] = F((-15.0, 15.0), "y_ref, lateral reference [m]")
+    psi_ref_rad: tuple[float, float] = F((-math.pi / 2, math.pi / 2), "psi_ref [rad]")
+    v_ref_mps: tuple[float, float] = F((-10.0, 20.0), "v_ref [m/s]")
+    q_ref: tuple[float, float] = F((0.0, 50.0), "Q_ref entries, proportions of Q_x [-]")
+
+    def low_high(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(low, high) of the 8-D z in the order (x, y, psi, v, Qx, Qy, Qpsi, Qv)."""
+        rs = (self.x_ref_m, self.y_ref_m, self.psi_ref_rad, self.v_ref_mps) + (self.q_ref,) * 4
+        return tuple(r[0] for r in rs), tuple(r[1] for r in rs)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Collision and road-boundary terms of Hard-MPC / Soft-MPC (Section VI-C)."""
+
+    max_obstacles: int = F(6, "participants considered (nearest first); the rest are ignored [-]")
+    ego_circles: int = F(3, "covering circles along the ego body [-]")
+    margin_m: float = F(0.3, "extra clearance added to every safety distance [m]")
+    boundary_margin_m: float = F(0.2, "extra clearance to the road boundary [m]")
+    soft_weight: float = F(1e5, "Soft-MPC: quadratic penalty weight on each slack [1/m^2]")
+    soft_l1_weight: float = F(1e3, "Soft-MPC: linear penalty weight on each slack [1/m]")
+    horizon_check_m: float = F(60.0, "participants farther than this along x are ignored [m]")
+
+    def __post_init__(self) -> None:
+        _check(self.max_obstacles >= 0, "mpc.safety.max_obstacles", "must be >= 0", self.max_obstacles)
+        _check(self.ego_circles >= 1, "mpc.safety.ego_circles", "must be >= 1", self.ego_circles)
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Reference-tracking MPC of problem (mpc_re); defaults are the paper's (Section VI-A).
+
+    ``dt_s`` and ``ego`` are shared with the environment: inside a :class:`Config` they are taken
+    from ``env.step_s`` and ``env.ego`` so the step length and the vehicle are defined once.
+    """
+
+    solver: str = F("fast", "'paper' (IPOPT single shooting, cold), 'fast' (default) or 'authors' (RK4, warm)")
+    horizon: int = F(50, "prediction steps N [-]")
+    dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
+    ego: EgoConfig = field(default_factory=EgoConfig)
+    q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
+    q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
+    q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
+    ranges: DecisionRanges = field(default_factory=DecisionRanges)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    max_iter: int = F(100, "solver iteration cap [-]")
+    tol: float = F(1e-6, "solver convergence tolerance [-]")
+    max_wall_time_s: float = F(0.0, "wall-time budget per solve, 0 = none (IPOPT checks between iterations) [s]")
+    warm_start: bool = F(True, "fast solver: start from the shifted previous solution (primal and dual)")
+
+    def __post_init__(self) -> None:
+        _check(self.solver in SOLVERS, "mpc.solver", f"must be one of {SOLVERS}", self.solver)
+        _check(2 <= self.horizon <= 200, "mpc.horizon", "must be in [2, 200]", self.horizon)
+        _check(self.dt_s > 0, "mpc.dt_s", "must be positive", self.dt_s)
+        for name in ("q_x", "q_u", "q_du"):
+            _check(all(q >= 0 for q in getattr(self, name)), f"mpc.{name}", "weights must be >= 0",
+                   getattr(self, name))
+        _check(self.max_iter >= 1, "mpc.max_iter", "must be >= 1", self.max_iter)
+        _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
+
+
+# ----------------------------------------------------------------------------------- top level
+
+
+def replace_path(cfg: Any, path: str, value: Any) -> Any:
+    """Return ``cfg`` with the dotted field ``path`` set to ``value`` (re-validating each level)."""
+    head, _, rest = path.partition(".")
+    names = {f.name for f in dataclasses.fields(cfg)}
+    if head not in names:
+        raise ConfigError(f"{path}: unknown field of {type(cfg).__name__}")
+    if rest:
+        value = replace_path(getattr(cfg, head), rest, value)
+    return dataclasses.replace(cfg, **{head: value})
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict (JSON-ready) of a config."""
+    return dataclasses.asdict(cfg)

@@ -1,0 +1,168 @@
+"""Road geometry as pure functions over arrays: the centerline frame T of Section III and boxes.
+
+The reference centerline is a closed polyline. ``x`` is the arclength along it, unwrapped across laps
+against a hint (the previous x), ``y`` the signed lateral offset (positive to the left of the
+driving direction) and ``psi`` the heading relative to the local tangent. Both directions are exact
+on the polyline: the projection is the paper's argmin (eq. 4) over straight segments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped to [-pi, pi) [rad]."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class Polyline:
+    """A closed polyline (the first vertex is not repeated at the end), with per-segment data."""
+
+    points: np.ndarray  # (M, 2) vertices [m]
+    starts: np.ndarray  # (M, 2) segment start points [m]
+    vectors: np.ndarray  # (M, 2) segment vectors [m]
+    lengths: np.ndarray  # (M,) segment lengths [m]
+    s0: np.ndarray  # (M,) arclength at each segment start [m]
+    tangent_rad: np.ndarray  # (M,) tangent angle of each segment [rad]
+    normals: np.ndarray  # (M, 2) unit left normals
+    length_m: float  # total length [m]
+    len2: np.ndarray  # (M,) squared segment lengths [m^2]
+
+    @staticmethod
+    def closed(points: np.ndarray) -> "Polyline":
+        """Build from vertices of a closed loop (a repeated closing vertex is dropped)."""
+        pts = np.asarray(points, dtype=float)
+        if np.allclose(pts[0], pts[-1]):
+            pts = pts[:-1]
+        keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
+        pts = pts[keep]
+        if len(pts) < 3:
+            raise ValueError("a closed polyline needs at least 3 distinct vertices")
+        vec = np.roll(pts, -1, axis=0) - pts
+        lengths = np.linalg.norm(vec, axis=1)
+        tangent = np.arctan2(vec[:, 1], vec[:, 0])
+        normals = np.stack([-vec[:, 1], vec[:, 0]], axis=1) / lengths[:, None]
+        s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
+        return Polyline(pts, pts.copy(), vec, lengths, s0, tangent, normals, float(lengths.sum()), lengths**2)
+
+    def offset(self, d_m: float) -> "Polyline":
+        """The parallel closed polyline at lateral offset d (left positive) with mitred corners."""
+        n_prev = np.roll(self.normals, 1, axis=0)
+        miter = (self.normals + n_prev) / (1.0 + np.sum(self.normals * n_prev, axis=1))[:, None]
+        return Polyline.closed(self.points + d_m * miter)
+
+    def segments(self) -> np.ndarray:
+        """(M, 4) array of segments (x0, y0, x1, y1) [m]."""
+        return np.hstack([self.starts, self.starts + self.vectors])
+
+
+def project(line: Polyline, xy: np.ndarray, seg_hint: np.ndarray | None = None,
+            window: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest-point projection of points (K, 2) onto the polyline.
+
+    Returns (s in [0, length) [m], signed lateral offset y [m], segment index) per point. With
+    ``seg_hint`` (each point's previous segment) only +-window segments around it are searched; a
+    point whose best match lies on the window's edge is searched again over the whole polyline.
+    """
+    q = np.atleast_2d(np.asarray(xy, dtype=float))
+    m = len(line.lengths)
+    if seg_hint is None or 2 * window + 1 >= m:
+        cand = np.broadcast_to(np.arange(m), (len(q), m))
+        px, py, vx, vy, l2 = line.starts[:, 0], line.starts[:, 1], line.vectors[:, 0], line.vectors[:, 1], line.len2
+    else:
+        cand = (np.asarray(seg_hint).reshape(-1, 1) + np.arange(-window, window + 1)) % m
+        px, py = line.starts[cand, 0], line.starts[cand, 1]
+        vx, vy, l2 = line.vectors[cand, 0], line.vectors[cand, 1], line.len2[cand]
+    rx, ry = q[:, :1] - px, q[:, 1:] - py
+    t = np.clip((rx * vx + ry * vy) / l2, 0.0, 1.0)
+    dx, dy = rx - t * vx, ry - t * vy
+    j = np.argmin(dx * dx + dy * dy, axis=1)
+    k = np.arange(len(q))
+    seg = cand[k, j]
+    if cand.shape[1] < m:
+        edge = (j == 0) | (j == cand.shape[1] - 1)
+        if edge.any():
+            s_e, y_e, seg_e = project(line, q[edge])
+            s, y, seg_all = project(line, q[~edge], seg[~edge], window) if (~edge).any() else (None, None, None)
+            out_s, out_y, out_seg = np.empty(len(q)), np.empty(len(q)), np.empty(len(q), dtype=int)
+            out_s[edge], out_y[edge], out_seg[edge] = s_e, y_e, seg_e
+            if s is not None:
+                out_s[~edge], out_y[~edge], out_seg[~edge] = s, y, seg_all
+            return out_s, out_y, out_seg
+    s = line.s0[seg] + t[k, j] * line.lengths[seg]
+    n = line.normals[seg]
+    y = dx[k, j] * n[:, 0] + dy[k, j] * n[:, 1]
+    return s, y, seg
+
+
+def unwrap(s: np.ndarray | float, x_hint: np.ndarray | float, length_m: float) -> np.ndarray:
+    """The lap-unwrapped arclength equal to s modulo length_m that lies closest to x_hint [m]."""
+    return s + length_m * np.round((np.asarray(x_hint) - s) / length_m)
+
+
+def to_frenet(line: Polyline, X: np.ndarray, Y: np.ndarray, yaw: np.ndarray,
+              x_hint: np.ndarray | float = 0.0, seg_hint: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """T(X, Y, Psi) -> (x, y, psi, segment): global poses [m, m, rad] to the centerline frame.
+
+    ``x_hint`` picks the lap (x is unwrapped to lie closest to it); ``seg_hint`` speeds up the search.
+    """
+    X, Y, yaw = np.atleast_1d(X), np.atleast_1d(Y), np.atleast_1d(yaw)
+    s, y, seg = project(line, np.column_stack([X, Y]), seg_hint)
+    return unwrap(s, x_hint, line.length_m), y, wrap_angle(yaw - line.tangent_rad[seg]), seg
+
+
+def to_global(line: Polyline, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """T^-1(x, y, psi) -> (X, Y, Psi): centerline-frame poses back to global [m, m, rad]."""
+    x, y, psi = np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(psi)
+    s = np.mod(x, line.length_m)
+    seg = np.clip(np.searchsorted(line.s0, s, side="right") - 1, 0, len(line.s0) - 1)
+    frac = (s - line.s0[seg]) / line.lengths[seg]
+    p = line.starts[seg] + frac[:, None] * line.vectors[seg] + y[:, None] * line.normals[seg]
+    return p[:, 0], p[:, 1], wrap_angle(line.tangent_rad[seg] + psi)
+
+
+# --------------------------------------------------------------------------------------- boxes
+# A box is (cx [m], cy [m], yaw [rad], length [m], width [m]); arrays of boxes are (K, 5).
+
+
+def box_corners(boxes: np.ndarray) -> np.ndarray:
+    """(K, 4, 2) corners of oriented rectangles, counter-clockwise from front-left."""
+    b = np.atleast_2d(boxes)
+    c, s = np.cos(b[:, 2]), np.sin(b[:, 2])
+    hl, hw = b[:, 3] / 2.0, b[:, 4] / 2.0
+    local = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)  # (4, 2) in (l, w) units
+    lx = local[None, :, 0] * hl[:, None]
+    ly = local[None, :, 1] * hw[:, None]
+    x = b[:, None, 0] + lx * c[:, None] - ly * s[:, None]
+    y = b[:, None, 1] + lx * s[:, None] + ly * c[:, None]
+    return np.stack([x, y], axis=2)
+
+
+def boxes_overlap(box: np.ndarray, others: np.ndarray, others_corners: np.ndarray | None = None) -> np.ndarray:
+    """Separating-axis test of one box against each of K boxes: (K,) bool, True where they overlap.
+
+    ``others_corners`` may pass ``box_corners(others)`` when the caller has it already.
+    """
+    others = np.atleast_2d(others)
+    if len(others) == 0:
+        return np.zeros(0, dtype=bool)
+    a = box_corners(box)[0]  # (4, 2)
+    b = box_corners(others) if others_corners is None else others_corners  # (K, 4, 2)
+    ya, yb = box[2], others[:, 2]
+    axes = np.concatenate([  # (K, 4, 2): both boxes' edge normals
+        np.broadcast_to(np.array([[np.cos(ya), np.sin(ya)], [-np.sin(ya), np.cos(ya)]]), (len(others), 2, 2)),
+        np.stack([np.stack([np.cos(yb), np.sin(yb)], 1), np.stack([-np.sin(yb), np.cos(yb)], 1)], 1),
+    ], axis=1)
+    pa = np.einsum("ci,kai->kac", a, axes)  # (K, 4 axes, 4 corners)
+    pb = np.einsum("kci,kai->kac", b, axes)
+    separated = (pa.max(2) < pb.min(2)) | (pb.max(2) < pa.min(2))
+    return ~separated.any(axis=1)
+
+
+def footprint_lateral_extent(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
+    """Half of the lateral span of a box at relative heading psi (straight-road approximation) [m]."""
+    return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))
