@@ -328,3 +328,18 @@ def replace_path(cfg: Any, path: str, value: Any) -> Any:
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict (JSON-ready) of a config."""
     return dataclasses.asdict(cfg)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole tree. ``mpc.dt_s`` and ``mpc.ego`` are derived from ``env`` (defined once)."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mpc", dataclasses.replace(self.mpc, dt_s=self.env.step_s, ego=self.env.ego))
+
+
+#: Fields the CLI does not expose because they are derived from others.
+DERIVED_FIELDS = ("mpc.dt_s", "mpc.ego")

@@ -1,34 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-14T03:03:22.885314+00:00 by Eclipse SUMO netconvert 1.28.0
-<netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
-
-    <input>
-        <node-files value="/work/main/sumo_nets/ring_c600_l3_w3.5_r3.nod.xml"/>
-        <edge-files value="/work/main/sumo_nets/ring_c600_l3_w3.5_r3.edg.xml"/>
-    </input>
-
-    <output>
-        <output-file value="/work/main/sumo_nets/ring_c600_l3_w3.5_r3.net.xml"/>
-        <output.street-names value="false"/>
-    </output>
-
-    <processing>
-        <offset.disable-normalization value="true"/>
-    </processing>
-
-    <junctions>
-        <no-turnarounds value="true"/>
-        <junctions.corner-detail value="0"/>
-    </junctions>
-
-    <report>
-        <no-warnings value="true"/>
-    </report>
-
-</netconvertConfiguration>
--->
-
 <net version="1.20" limitTurnSpeed="5.50" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/net_file.xsd">
 
     <location netOffset="0.00,0.00" convBoundary="-95.49,-95.49,95.49,95.49" origBoundary="-95.49,-95.49,95.49,95.49" projParameter="!"/>

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -87,6 +88,9 @@ def build_ring(road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise NetError(f"netconvert failed for {net}: {res.stderr.strip()[-2000:]}")
+    # netconvert's header comment holds a time stamp and absolute paths: drop it so builds are byte-identical.
+    text = net.read_text()
+    net.write_text(re.sub(r"<!-- generated on .*?-->\s*", "", text, count=1, flags=re.S))
     return net
 
 

@@ -1,0 +1,7 @@
+"""``python -m latent_mpc``."""
+
+import sys
+
+from latent_mpc.cli import main
+
+sys.exit(main())

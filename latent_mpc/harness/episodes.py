@@ -1,0 +1,47 @@
+"""One loop that runs an episode for every controller and method (no per-method copies).
+
+A controller is ``(obs, info) -> action`` with ``reset()``; it may expose ``step_log() -> dict`` of
+extra per-step columns (MPC solve time, x_ref, plan) that the logger stores next to the step.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from latent_mpc.harness.logs import EpisodeLogger, episode_summary
+
+
+def run_episode(env, controller: Callable, seed: int, episode: int = 0,
+                logger: EpisodeLogger | None = None) -> dict[str, Any]:
+    """Reset with ``seed``, drive until the episode ends, return its summary row."""
+    obs, info = env.reset(seed=seed)
+    controller.reset()
+    step_log = getattr(controller, "step_log", None)
+    if logger is not None:
+        logger.record(episode, obs, info)
+    ret, steps, t0 = 0.0, 0, time.perf_counter()
+    solve_times: list[float] = []
+    fallbacks = 0
+    while True:
+        action = controller(obs, info)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ret += reward
+        steps += 1
+        extra = step_log() if step_log is not None else None
+        if extra:
+            if np.isfinite(extra.get("solve_time_s", np.nan)):
+                solve_times.append(extra["solve_time_s"])
+            fallbacks += int(extra.get("fallback", False))
+        if logger is not None:
+            logger.record(episode, obs, info, action, reward, extra)
+        if terminated or truncated:
+            break
+    row = episode_summary(episode, seed, info, steps, ret)
+    row["wall_s"] = time.perf_counter() - t0
+    row["solve_time_mean_s"] = float(np.mean(solve_times)) if solve_times else np.nan
+    row["solves"] = len(solve_times)
+    row["fallbacks"] = fallbacks
+    return row

@@ -1,0 +1,59 @@
+"""Run directories that describe themselves: resolved config, seed, git revision, package versions."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from latent_mpc.config import to_dict
+
+REPO = Path(__file__).resolve().parents[2]
+RUNS = REPO / "runs"
+PACKAGES = ("latent-mpc", "libsumo", "eclipse-sumo", "sumolib", "casadi", "torch", "torchrl", "tensordict",
+            "gymnasium", "numpy", "pandas", "pyarrow", "matplotlib")
+
+
+def git_revision() -> str:
+    """HEAD's commit, with '-dirty' when the work tree has uncommitted changes; 'unknown' outside git."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                               capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of the packages that decide a result."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def new_run_dir(kind: str, seed: int, out: str | Path | None = None) -> Path:
+    """``out`` if given, else ``runs/<kind>-<UTC time>-s<seed>``; created, must not hold a previous run."""
+    path = Path(out) if out else RUNS / f"{kind}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-s{seed}"
+    if (path / "run.json").exists():
+        raise FileExistsError(f"{path} already holds a run (run.json); choose another --out or use --resume")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_run_info(path: Path, cfg: Any, seed: int, extra: dict[str, Any] | None = None) -> None:
+    """config.json (the resolved config) and run.json (seed, command, revision, versions, time)."""
+    (path / "config.json").write_text(json.dumps(to_dict(cfg), indent=2, default=str))
+    info = {"seed": seed, "command": sys.argv, "git_revision": git_revision(), "packages": package_versions(),
+            "platform": platform.platform(), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    info.update(extra or {})
+    (path / "run.json").write_text(json.dumps(info, indent=2, default=str))

@@ -1,0 +1,2 @@
+<?xml version='1.0' encoding='UTF-8'?>
+<nodes><node id="n0" x="95.492966" y="0.000000" type="priority" /><node id="n1" x="0.000000" y="95.492966" type="priority" /><node id="n2" x="-95.492966" y="0.000000" type="priority" /><node id="n3" x="-0.000000" y="-95.492966" type="priority" /></nodes>

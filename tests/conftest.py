@@ -1,0 +1,29 @@
+"""Shared fixtures. libsumo allows one simulation per process, so SUMO-backed envs are closed
+after each test (the module-scoped fixture is closed at module end)."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+warnings.filterwarnings("ignore", message=".*pyarrow.*")
+
+from latent_mpc.config import EnvConfig  # noqa: E402
+
+
+@pytest.fixture
+def make_env():
+    """Factory for RingRoadEnv instances that are closed at teardown."""
+    from latent_mpc.sim import RingRoadEnv
+
+    envs = []
+
+    def _make(cfg: EnvConfig | None = None):
+        env = RingRoadEnv(cfg or EnvConfig())
+        envs.append(env)
+        return env
+
+    yield _make
+    for env in envs:
+        env.close()

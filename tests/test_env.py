@@ -1,0 +1,168 @@
+"""Environment contract on the real SUMO: check_env, seeding, terminations, collisions, bad input."""
+
+import dataclasses
+
+import gymnasium as gym
+import libsumo
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from latent_mpc.config import EnvConfig, EpisodeConfig, RoadConfig, TrafficConfig
+from latent_mpc.sim import ENV_ID, ORACLE_COLUMNS, REWARD_TERMS, RingRoadEnv, SumoError
+from latent_mpc.sim.controllers import KeepLane
+
+
+def drive(env, seed, steps, policy):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(policy(obs, info))
+        out.append(obs)
+        if term or trunc:
+            break
+    return np.array(out), info
+
+
+def test_check_env_and_registration(make_env):
+    env = make_env()
+    check_env(env, skip_render_check=True)
+    spec = gym.spec(ENV_ID)
+    assert spec.entry_point == "latent_mpc.sim.env:RingRoadEnv"
+    assert env.observation_space.shape == (4 + 73,)
+    assert env.action_space.low.tolist() == pytest.approx([-9.0, -0.75])
+
+
+def test_same_seed_same_episode_different_seed_differs(make_env):
+    env = make_env()
+    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+    a, _ = drive(env, 11, 80, ctl)
+    ctl.reset()
+    b, _ = drive(env, 11, 80, ctl)
+    ctl.reset()
+    c, _ = drive(env, 12, 80, ctl)
+    assert np.array_equal(a, b)
+    assert a.shape != c.shape or not np.allclose(a, c)
+
+
+def test_observation_and_info_contents(make_env):
+    env = make_env()
+    obs, info = env.reset(seed=3)
+    assert obs[0] == pytest.approx(275.0, abs=1e-6)  # x~ at the start = goal distance
+    assert obs[3] == pytest.approx(0.0)
+    assert np.all((obs[4:] > 0) & (obs[4:] <= 50.0))
+    assert info["oracle"].shape == (9, len(ORACLE_COLUMNS))
+    assert sorted(set(info["oracle_types"])) == ["bicycle", "motorcycle", "passenger", "van"]
+    x_ego = info["ego_frenet"][0]
+    ahead = info["oracle"][:, 0] - x_ego
+    assert np.all((ahead > 10.0) & (ahead < 140.0))  # spawned 15-135 m ahead (they moved one step)
+    obs, r, term, trunc, info = env.step(np.array([2.0, 0.0]))
+    assert set(info["reward_terms"]) == set(REWARD_TERMS)
+    assert r == pytest.approx(sum(info["reward_terms"].values()))
+    assert info["reward_terms"]["forward"] == 0.0  # explicit Euler: the first step from rest moves nothing
+    obs, r, term, trunc, info = env.step(np.array([2.0, 0.0]))
+    assert info["reward_terms"]["forward"] == pytest.approx(0.2 * 0.1, rel=1e-3)
+
+
+def test_simplified_traffic_is_six_cars(make_env):
+    env = make_env(EnvConfig(traffic=TrafficConfig(mode="simplified")))
+    _, info = env.reset(seed=0)
+    assert info["oracle_types"] == ["passenger"] * 6
+
+
+def test_participants_keep_circulating_and_change_lanes(make_env):
+    env = make_env(EnvConfig(episode=EpisodeConfig(max_steps=500)))
+    obs, info = env.reset(seed=5)
+    lanes = {vid: {lane} for vid, lane in zip(info["oracle_ids"], info["oracle"][:, 9])}
+    for _ in range(400):
+        obs, r, term, trunc, info = env.step(np.array([-1.0, 0.0]))  # ego stays put
+        for vid, lane in zip(info["oracle_ids"], info["oracle"][:, 9]):
+            lanes[vid].add(lane)
+    assert len(info["oracle_ids"]) == 9
+    assert np.all(info["oracle"][:, 6] <= 10.0)  # slower than the ego may drive
+    assert sum(len(v) > 1 for v in lanes.values()) >= 1
+
+
+def test_collision_is_detected_by_own_box_overlap(make_env):
+    cfg = EnvConfig(road=RoadConfig(lanes=1), traffic=TrafficConfig(count=1, spawn_min_ahead_m=15,
+                                                                     spawn_max_ahead_m=30, speed_scale=0.1))
+    env = make_env(cfg)
+    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+    obs, info = env.reset(seed=0)
+    for _ in range(200):
+        a = ctl(obs, info)
+        obs, r, term, trunc, info = env.step(np.array([4.5, a[1]]))
+        if term:
+            break
+    assert info["reason"] == "collision" and info["collision"]
+    assert info["collided_with"] == ["p0"]
+    assert info["reward_terms"]["coll"] == -100.0
+    assert "sumo_collisions" in info  # SUMO's own report is recorded next to ours
+
+
+def test_off_road_timeout_and_success(make_env):
+    env = make_env(EnvConfig(episode=EpisodeConfig(max_steps=40, goal_distance_m=12.0, start_lane=2)))
+    obs, info = env.reset(seed=1)
+    for _ in range(40):
+        obs, r, term, trunc, info = env.step(np.array([3.0, 0.75]))
+        if term or trunc:
+            break
+    assert info["reason"] == "off_road" and term and info["reward_terms"]["road"] < 0
+    obs, info = env.reset(seed=1)
+    for _ in range(40):
+        obs, r, term, trunc, info = env.step(np.array([0.0, 0.0]))
+    assert info["reason"] == "timeout" and trunc and not term and info["reward_terms"]["time"] == -100.0
+    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+    _, info = drive(env, 2, 40, ctl)
+    assert info["reason"] == "success"
+    assert info["reward_terms"]["speed"] == pytest.approx(info["mean_speed_mps"]) and info["mean_speed_mps"] > 0
+
+
+def test_bad_actions(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    before = env.state.copy()
+    for bad in (np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.array([1.0])):
+        with pytest.raises(ValueError, match="finite"):
+            env.step(bad)
+    assert np.array_equal(env.state, before)  # nothing was applied or forwarded
+    _, _, _, _, info = env.step(np.array([50.0, -3.0]))
+    assert info["action_clipped"]
+    assert info["control"][1] == pytest.approx(-0.75)
+    assert info["control"][0] == pytest.approx(3.0)  # clipped to 4.5, then full throttle = 3 m/s^2
+    with pytest.raises(RuntimeError, match="reset"):
+        fresh = env
+        fresh._done = True
+        fresh.step(np.zeros(2))
+
+
+def test_second_env_in_one_process_is_refused(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    other = make_env()
+    with pytest.raises(SumoError, match="one per process"):
+        other.reset(seed=0)
+    env.close()
+    other.reset(seed=0)  # once the first is closed, the second may run
+
+
+def test_sumo_failure_does_not_poison_next_reset(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    env.step(np.zeros(2))
+    libsumo.vehicle.remove("ego")  # the simulation loses the ego behind the env's back
+    with pytest.raises(SumoError, match="SUMO failed while"):
+        env.step(np.zeros(2))
+    obs, info = env.reset(seed=0)
+    obs2, *_ = env.step(np.zeros(2))
+    assert np.all(np.isfinite(obs2)) and info["reason"] == "running"
+
+
+def test_ego_vanishing_ends_the_episode_with_a_reason(make_env):
+    env = make_env(EnvConfig(episode=EpisodeConfig(offroad_end_m=100.0)))
+    obs, info = env.reset(seed=0)
+    for _ in range(300):  # off the road without the off-road ending: SUMO drops the ego
+        obs, r, term, trunc, info = env.step(np.array([3.0, 0.1]))
+        if term:
+            break
+    assert info["reason"] == "ego_lost" and term

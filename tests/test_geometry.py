@@ -1,0 +1,89 @@
+"""Centerline frame T (round trips, laps) and box overlap (no SUMO)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from latent_mpc.sim.geometry import (Polyline, box_corners, boxes_overlap, footprint_lateral_extent, project,
+                                     to_frenet, to_global, unwrap, wrap_angle)
+
+
+def ring(radius=80.0, n=120):
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return Polyline.closed(np.column_stack([radius * np.cos(a), radius * np.sin(a)]))
+
+
+SQUARE = Polyline.closed(np.array([[0, 0], [100, 0], [100, 100], [0, 100]], dtype=float))
+
+
+def test_polyline_length_and_closing_vertex():
+    assert SQUARE.length_m == pytest.approx(400.0)
+    again = Polyline.closed(np.array([[0, 0], [100, 0], [100, 100], [0, 100], [0, 0]], dtype=float))
+    assert len(again.points) == 4
+
+
+def test_square_known_points():
+    x, y, psi, _ = to_frenet(SQUARE, np.array([30.0, 100.0 + 2.0]), np.array([1.5, 40.0]), np.array([0.1, 0.0]))
+    assert x == pytest.approx([30.0, 140.0])
+    assert y == pytest.approx([1.5, -2.0])  # left of +x is +y; right of the upward edge is -y
+    assert psi == pytest.approx([0.1, -np.pi / 2])
+
+
+@pytest.mark.parametrize("line", [SQUARE, ring()], ids=["square", "ring"])
+def test_round_trip_is_exact_on_segment_interiors(line):
+    rng = np.random.default_rng(0)
+    seg = rng.integers(len(line.lengths), size=200)
+    frac = rng.uniform(0.3, 0.7, size=200)
+    x = line.s0[seg] + frac * line.lengths[seg] + line.length_m * rng.integers(-2, 3, size=200)
+    y = rng.uniform(-1.0, 1.0, size=200)
+    psi = rng.uniform(-1.0, 1.0, size=200)
+    X, Y, yaw = to_global(line, x, y, psi)
+    x2, y2, psi2, _ = to_frenet(line, X, Y, yaw, x_hint=x + rng.uniform(-50, 50, size=200))
+    assert np.max(np.abs(x2 - x)) < 1e-9
+    assert np.max(np.abs(y2 - y)) < 1e-9
+    assert np.max(np.abs(wrap_angle(psi2 - psi))) < 1e-9
+
+
+def test_unwrap_across_laps():
+    assert unwrap(5.0, 398.0, 400.0) == pytest.approx(405.0)
+    assert unwrap(395.0, 2.0, 400.0) == pytest.approx(-5.0)
+    assert unwrap(10.0, 1210.0, 400.0) == pytest.approx(1210.0)
+
+
+def test_windowed_search_equals_full_search():
+    line = ring()
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-85, 85, size=(300, 2))
+    s_full, y_full, seg_full = project(line, pts)
+    hint = (seg_full + rng.integers(-20, 21, size=300)) % len(line.lengths)
+    s_w, y_w, seg_w = project(line, pts, seg_hint=hint)
+    assert np.allclose(s_w, s_full) and np.allclose(y_w, y_full)
+
+
+def test_offset_of_a_ring_is_a_ring():
+    line = ring(80.0, 360)
+    inner = line.offset(5.0)
+    r = np.hypot(inner.points[:, 0], inner.points[:, 1])
+    # each side moves in by exactly 5 m: the vertex radius shrinks by 5 / cos(half the corner angle)
+    assert np.allclose(r, 80.0 - 5.0 / math.cos(math.pi / 360), atol=1e-9)
+
+
+def test_box_corners_and_overlap():
+    c = box_corners(np.array([0, 0, 0, 4, 2]))[0]
+    assert np.allclose(c, [[2, 1], [-2, 1], [-2, -1], [2, -1]])
+    ego = np.array([0, 0, 0, 4, 2])
+    others = np.array([
+        [3.9, 0, 0, 4, 2],  # overlapping by 0.1 m
+        [4.1, 0, 0, 4, 2],  # 0.1 m gap
+        [0, 2.1, 0, 4, 2],  # side gap
+        [3.0, 2.0, np.pi / 4, 4, 2],  # rotated, corner pokes in
+        [3.6, 2.6, np.pi / 4, 4, 2],  # rotated, clear: SAT on its axis separates
+    ])
+    assert boxes_overlap(ego, others).tolist() == [True, False, False, True, False]
+    assert boxes_overlap(ego, np.zeros((0, 5))).shape == (0,)
+
+
+def test_footprint_extent():
+    assert footprint_lateral_extent(0.0, 4.0, 2.0) == pytest.approx(1.0)
+    assert footprint_lateral_extent(np.pi / 2, 4.0, 2.0) == pytest.approx(2.0)
