@@ -269,8 +269,8 @@ class SafetyConfig:
     ego_circles: int = F(3, "covering circles along the ego body [-]")
     margin_m: float = F(0.3, "extra clearance added to every safety distance [m]")
     boundary_margin_m: float = F(0.2, "extra clearance to the road boundary [m]")
-    soft_weight: float = F(1e5, "Soft-MPC: quadratic penalty weight on each slack [1/m^2]")
-    soft_l1_weight: float = F(1e3, "Soft-MPC: linear penalty weight on each slack [1/m]")
+    soft_weight: float = F(1e3, "Soft-MPC: quadratic penalty weight on each (dimensionless) slack [-]")
+    soft_l1_weight: float = F(1e5, "Soft-MPC: linear (exact-penalty) weight on each slack [-]")
     horizon_check_m: float = F(60.0, "participants farther than this along x are ignored [m]")
 
     def __post_init__(self) -> None:
@@ -299,6 +299,10 @@ class MPCConfig:
     tol: float = F(1e-6, "solver convergence tolerance [-]")
     max_wall_time_s: float = F(0.0, "wall-time budget per solve, 0 = none (IPOPT checks between iterations) [s]")
     warm_start: bool = F(True, "fast solver: start from the shifted previous solution (primal and dual)")
+    warm_max_iter: int = F(20, "iteration cap of a warm-started solve before the cold retry [-]")
+    backend: str = F("ipopt", "warm-start NLP solver of the multiple-shooting presets: 'ipopt', 'sqp' (exact-Hessian "
+                     "SQP + qrqp) or 'fatrop'; cold starts and failed warm starts always use IPOPT")
+    ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
 
     def __post_init__(self) -> None:
         _check(self.solver in SOLVERS, "mpc.solver", f"must be one of {SOLVERS}", self.solver)
@@ -309,6 +313,8 @@ class MPCConfig:
                    getattr(self, name))
         _check(self.max_iter >= 1, "mpc.max_iter", "must be >= 1", self.max_iter)
         _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
+        _check(self.backend in ("ipopt", "sqp", "fatrop"), "mpc.backend", "must be ipopt|sqp|fatrop", self.backend)
+        _check(self.warm_max_iter >= 1, "mpc.warm_max_iter", "must be >= 1", self.warm_max_iter)
 
 
 # ----------------------------------------------------------------------------------- top level

@@ -1,0 +1,12 @@
+"""Control layer: the reference MPC of the paper and the Hard/Soft-MPC baselines (numpy + casadi).
+
+Never imports SUMO or torch; shares only config types with ``latent_mpc.sim``.
+"""
+
+from latent_mpc.config import MPCConfig
+from latent_mpc.control.fallback import PlanFollower
+from latent_mpc.control.mpc import (OBSTACLE_COLUMNS, HardMPC, MPCInputError, MPCSolution, ReferenceMPC, SoftMPC,
+                                    decode_z, preset)
+
+__all__ = ["MPCConfig", "ReferenceMPC", "HardMPC", "SoftMPC", "MPCSolution", "MPCInputError", "PlanFollower",
+           "OBSTACLE_COLUMNS", "decode_z", "preset"]

@@ -1,0 +1,183 @@
+"""Reference MPC and Hard/Soft-MPC on the real CasADi/IPOPT (no SUMO)."""
+
+import numpy as np
+import pytest
+
+from latent_mpc.config import EgoConfig, MPCConfig
+from latent_mpc.control import HardMPC, MPCInputError, PlanFollower, ReferenceMPC, SoftMPC, decode_z
+from latent_mpc.sim.geometry import boxes_overlap
+from latent_mpc.sim.vehicle import bicycle_step
+
+GOAL = np.array([275.0, 0.0, 0.0, 10.0])
+Z0 = np.array([10.0, 0.0, 0.0, 8.0, 0.0, 0.0, 0.0, 0.0])  # zero Q_ref: the goal-only problem
+
+
+@pytest.fixture(scope="module")
+def fast():
+    return ReferenceMPC(MPCConfig(solver="fast"))
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return ReferenceMPC(MPCConfig(solver="paper"))
+
+
+def test_dynamics_match_the_simulator(fast):
+    ego, dt = fast.cfg.ego, fast.cfg.dt_s
+    x, u = np.array([3.0, 0.5, 0.1, 6.0]), np.array([1.2, -0.2])
+    assert np.allclose(np.array(fast._F(x, u)).reshape(-1), bicycle_step(x, u, ego, dt), atol=1e-12)
+    sol = fast.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), GOAL, Z0)
+    sim = [sol.x[0]]
+    for k in range(fast.N):
+        sim.append(bicycle_step(sim[-1], sol.u[k], ego, dt))
+    assert np.allclose(np.array(sim), sol.x, atol=1e-5)
+
+
+def test_cost_of_the_returned_plan_and_bounds(fast):
+    x0 = np.array([12.0, 1.0, 0.05, 4.0])
+    z = np.array([5.0, 3.5, 0.0, 9.0, 1.0, 2.0, 0.0, 1.0])
+    sol = fast.solve(x0, np.array([0.5, 0.0]), GOAL, z)
+    assert sol.success and sol.status == "Solve_Succeeded" and sol.iterations > 0 and sol.solve_time_s > 0
+    assert sol.u.shape == (50, 2) and sol.x.shape == (51, 4)
+    x_ref, q_ref, _ = decode_z(z, x0, fast.cfg)
+    assert sol.cost == pytest.approx(fast.objective(x0, np.array([0.5, 0.0]), GOAL, sol.u, x_ref, q_ref), rel=1e-6)
+    e = fast.cfg.ego
+    assert np.all(sol.u[:, 0] >= e.a_min_mps2 - 1e-6) and np.all(sol.u[:, 0] <= e.a_max_mps2 + 1e-6)
+    assert np.all(np.abs(sol.u[:, 1]) <= e.delta_max_rad + 1e-6)
+    assert np.all(sol.x[:, 3] >= -1e-6) and np.all(sol.x[:, 3] <= e.v_max_mps + 1e-6)
+
+
+def test_z_mapping():
+    x_ref, q_ref, clipped = decode_z(np.array([10, 2, 0.1, 7, 1, 0.5, 0, 2]), np.array([100.0, 0, 0, 0]), MPCConfig())
+    assert x_ref.tolist() == pytest.approx([110, 2, 0.1, 7])
+    assert q_ref.tolist() == pytest.approx([100, 50, 0, 20])  # proportions of Q_x
+    assert not clipped
+    _, _, clipped = decode_z(np.array([99, 0, 0, 0, 0, 0, 0, 60]), np.zeros(4), MPCConfig())
+    assert clipped
+    with pytest.raises(MPCInputError):
+        decode_z(np.array([np.nan] * 8), np.zeros(4), MPCConfig())
+
+
+def test_lateral_reference_moves_the_plan_and_zero_q_recovers_goal_only(fast, paper):
+    x0 = np.array([0.0, 0.0, 0.0, 8.0])
+    base = paper.solve(x0, np.zeros(2), GOAL, Z0)
+    left = paper.solve(x0, np.zeros(2), GOAL, np.array([10.0, 3.5, 0.0, 8.0, 0.0, 5.0, 0.0, 0.0]))
+    assert base.success and left.success
+    assert np.max(np.abs(base.x[:, 1])) < 1e-3  # goal on the centerline: the plan stays there
+    assert left.x[10:, 1].mean() > 1.0  # pulled towards y_ref = 3.5
+    other_ref = paper.solve(x0, np.zeros(2), GOAL, np.array([-30.0, -9.0, 1.0, -5.0, 0.0, 0.0, 0.0, 0.0]))
+    assert other_ref.cost == pytest.approx(base.cost, rel=1e-9)  # with Q_ref = 0 x_ref is irrelevant
+
+
+def test_fast_and_paper_reach_the_same_optimum(fast, paper):
+    rng = np.random.default_rng(3)
+    fast.reset()
+    x0, u = np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2)
+    for k in range(15):
+        z = np.r_[rng.uniform(0, 20), rng.uniform(-4, 4), rng.uniform(-0.2, 0.2), rng.uniform(5, 10),
+                  rng.uniform(0, 3, 4)]
+        a, b = fast.solve(x0, u, GOAL, z), paper.solve(x0, u, GOAL, z)
+        assert a.success and b.success
+        assert abs(a.cost - b.cost) <= 1e-3 * abs(b.cost)
+        x0, u = a.x[1], a.u[0]
+
+
+def test_authors_preset_uses_rk4_and_its_weights():
+    m = ReferenceMPC(MPCConfig(solver="authors"))
+    assert m.pre.integrator == "rk4" and m.pre.substeps == 4 and m.pre.q_u == (0.1, 0.1) and m.pre.q_du == (1.0, 1.0)
+    sol = m.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), GOAL, Z0)
+    assert sol.success
+
+
+def test_speed_above_the_bound_stays_feasible(fast):
+    sol = fast.solve(np.array([0.0, 0.0, 0.0, 10.4]), np.zeros(2), GOAL, Z0)
+    assert sol.success and sol.inputs_clipped
+
+
+def test_non_finite_inputs_never_reach_casadi(fast):
+    for args in [(np.array([0, np.nan, 0, 1.0]), np.zeros(2), GOAL, Z0),
+                 (np.zeros(4), np.array([np.inf, 0]), GOAL, Z0),
+                 (np.zeros(4), np.zeros(2), GOAL, np.r_[Z0[:7], np.nan])]:
+        with pytest.raises(MPCInputError):
+            fast.solve(*args)
+    with pytest.raises(MPCInputError):
+        HardMPC(MPCConfig()).solve(np.zeros(4), np.zeros(2), GOAL, np.array([[10, 0, 0, np.nan, 4, 2]]))
+
+
+STATIC_CAR = np.array([[30.0, 0.3, 0.0, 0.0, 4.69, 1.85]])
+
+
+def _cuts_obstacle(sol, obstacles):
+    ob = obstacles[:, [0, 1, 2, 4, 5]]
+    return any(boxes_overlap(np.array([sol.x[k, 0], sol.x[k, 1], sol.x[k, 2], 4.69, 1.85]), ob).any()
+               for k in range(1, len(sol.x)))
+
+
+def _closed_loop(planner, steps=12):
+    """Successful plans of a short closed loop towards a parked car (warm-started after the first)."""
+    x0, u, plans = np.array([0.0, 0.0, 0.0, 8.0]), np.zeros(2), []
+    for _ in range(steps):
+        sol = planner.solve(x0, u, GOAL, STATIC_CAR)
+        if sol.success:
+            plans.append(sol)
+            x0, u = sol.x[1], sol.u[0]
+    return plans
+
+
+def test_hard_mpc_keeps_clear_of_a_static_obstacle_soft_may_trade():
+    import dataclasses
+
+    from latent_mpc.config import SafetyConfig
+
+    hard = _closed_loop(HardMPC(MPCConfig(solver="fast")))
+    assert len(hard) >= 6
+    assert not any(_cuts_obstacle(s, STATIC_CAR) for s in hard)
+    y_max = 5.25 - 1.85 / 2 - 0.2
+    assert all(np.all(np.abs(s.x[1:, 1]) <= y_max + 1e-6) for s in hard)  # hard road bounds
+    cheap_cfg = MPCConfig(solver="fast", safety=dataclasses.replace(SafetyConfig(), soft_weight=10.0,
+                                                                    soft_l1_weight=10.0))
+    cheap = _closed_loop(SoftMPC(cheap_cfg))
+    assert len(cheap) >= 6 and any(_cuts_obstacle(s, STATIC_CAR) for s in cheap)  # cheap penalties trade safety
+    soft = _closed_loop(SoftMPC(MPCConfig(solver="fast")))
+    assert len(soft) >= 6 and not any(_cuts_obstacle(s, STATIC_CAR) for s in soft)  # the shipped weights do not
+
+
+def test_fallback_on_infeasible_problem():
+    hard = HardMPC(MPCConfig(solver="fast", max_iter=30))
+    x0 = np.array([0.0, 0.0, 0.0, 10.0])
+    wall = np.array([[8.0, y, 0.0, 0.0, 2.0, 3.6] for y in (-3.5, 0.0, 3.5)])  # all lanes blocked, too close
+    bad = hard.solve(x0, np.zeros(2), GOAL, wall)
+    assert not bad.success and bad.status != "Solve_Succeeded"
+    follower = PlanFollower(EgoConfig())
+    good = ReferenceMPC(MPCConfig()).solve(x0, np.zeros(2), GOAL, Z0)
+    u, src = follower.control(good)
+    assert src == "mpc" and np.allclose(u, good.u[0])
+    u, src = follower.control(bad)
+    assert src == "shifted" and np.allclose(u, good.u[1])  # never the failed plan
+    for _ in range(60):
+        u, src = follower.control(bad)
+    assert src == "stop" and u.tolist() == [EgoConfig().a_min_mps2, 0.0]
+    assert follower.counts["shifted"] == 49 and follower.counts["stop"] == 12
+
+
+def test_golden_closed_loop(paper):
+    """A short closed loop (paper solver, Euler) against stored numbers."""
+    x, u = np.array([0.0, 0.5, 0.02, 4.0]), np.zeros(2)
+    z = np.array([8.0, 2.0, 0.0, 9.0, 0.5, 1.0, 0.0, 0.5])
+    traj = []
+    for _ in range(5):
+        sol = paper.solve(x, u, GOAL, z)
+        u = sol.u[0]
+        x = bicycle_step(x, u, paper.cfg.ego, paper.cfg.dt_s)
+        traj.append(np.r_[x, u])
+    golden = np.array(GOLDEN)
+    assert np.allclose(np.array(traj), golden, atol=1e-6, rtol=0)
+
+
+GOLDEN = [  # (x, y, psi, v, a, delta) after each step; regenerate only for an intended change of the MPC
+    [0.399997718, 0.501351094, 0.015374889, 4.450000004, 4.500000045, -0.016622259],
+    [0.84499519, 0.502851126, 0.01165895, 4.900000009, 4.500000045, -0.012004024],
+    [1.33499242, 0.50449925, 0.008831325, 5.350000013, 4.500000045, -0.008295424],
+    [1.869989409, 0.506294577, 0.006793471, 5.800000018, 4.500000045, -0.005475567],
+    [2.449986161, 0.508236176, 0.005403136, 6.250000022, 4.500000045, -0.00344588],
+]
