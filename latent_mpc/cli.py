@@ -23,6 +23,72 @@ def _cmd_rollout(ns: argparse.Namespace) -> None:
     print(f"wrote {run}")
 
 
+def _policies(ns: argparse.Namespace) -> dict:
+    return {"ours": ns.policy_ours, "vanilla-rl": ns.policy_vanilla}
+
+
+def _eval_config(ns: argparse.Namespace) -> Config:
+    cfg = _config(ns)
+    for name, path in (("trials", "eval.trials"), ("seed", "eval.seed"), ("workers", "eval.workers")):
+        if getattr(ns, name, None) is not None:
+            cfg = replace_path(cfg, path, getattr(ns, name))
+    if getattr(ns, "solver", None):
+        cfg = replace_path(cfg, "mpc.solver", ns.solver)
+    return cfg
+
+
+def _cmd_train(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.train import train
+
+    cfg = _config(ns)
+    if ns.method:
+        cfg = replace_path(cfg, "train.method", ns.method)
+    print(f"wrote {train(cfg, ns.out, ns.resume)}")
+
+
+def _cmd_compare(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.compare import compare, format_table
+
+    cfg = _eval_config(ns)
+    run = compare(cfg, ns.methods.split(","), _policies(ns), ns.out)
+    print(format_table(__import__("pandas").read_csv(run / "table.csv")))
+    print(f"wrote {run}")
+
+
+def _cmd_noise(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.compare import noise_study
+
+    run = noise_study(_eval_config(ns), [float(v) for v in ns.levels.split(",")], ns.methods.split(","),
+                      _policies(ns), ns.out)
+    print(__import__("pandas").read_csv(run / "table.csv")[["method", "noise_pct", "success_pct",
+                                                           "collision_pct", "loss_pct_points"]].to_string())
+    print(f"wrote {run}")
+
+
+def _cmd_transfer(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.compare import transfer_study
+
+    run = transfer_study(_eval_config(ns), ns.methods.split(","), _policies(ns), ns.out)
+    print(__import__("pandas").read_csv(run / "table.csv")[["method", "vehicle", "success_pct", "collision_pct",
+                                                           "timeout_pct", "mean_speed_mps"]].to_string())
+    print(f"wrote {run}")
+
+
+def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
+    p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
+    p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
+    p.add_argument("--traffic", choices=("full", "simplified"), default="simplified",
+                   help="traffic mode (Table I uses simplified)")
+    p.add_argument("--solver", choices=("paper", "fast", "authors"), default=None,
+                   help="MPC solver preset, applied to every MPC method alike")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (one SUMO each)")
+    p.add_argument("--methods", default=methods, help="comma-separated methods")
+    p.add_argument("--policy-ours", default=None, help="policy file of ours (default policies/ours.pt)")
+    p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
+    p.add_argument("--out", default=None, help="run directory")
+    add_config_args(p, Config)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with all sub-commands."""
     p = argparse.ArgumentParser(prog="python -m latent_mpc", description=__doc__, allow_abbrev=False)
@@ -36,15 +102,43 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="run directory (default runs/rollout-...)")
     add_config_args(r, Config)
     r.set_defaults(func=_cmd_rollout)
+
+    t = sub.add_parser("train", allow_abbrev=False, help="train ours or vanilla-rl with TorchRL SAC")
+    t.add_argument("--method", choices=("ours", "vanilla-rl"), default=None, help="shortcut for --train.method")
+    t.add_argument("--traffic", choices=("full", "simplified"), help="shortcut for --traffic.mode")
+    t.add_argument("--resume", default=None, help="continue this run directory from its last verified checkpoint")
+    t.add_argument("--out", default=None, help="run directory (default runs/train-...)")
+    add_config_args(t, Config)
+    t.set_defaults(func=_cmd_train)
+
+    c = sub.add_parser("compare", allow_abbrev=False, help="Table I: all methods on the same seeded trials")
+    _eval_args(c, "ours,vanilla-rl,hard-mpc,soft-mpc")
+    c.set_defaults(func=_cmd_compare)
+
+    n = sub.add_parser("noise", allow_abbrev=False, help="Table III: success under uniform observation noise")
+    _eval_args(n, "ours")
+    n.add_argument("--levels", default="0,2,5,10", help="noise levels in percent of each feature's range")
+    n.set_defaults(func=_cmd_noise)
+
+    tr = sub.add_parser("transfer", allow_abbrev=False, help="transfer the policies to a larger vehicle")
+    _eval_args(tr, "ours,vanilla-rl")
+    tr.set_defaults(func=_cmd_transfer)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; configuration errors print one line naming the field and exit 2."""
     ns = build_parser().parse_args(argv)
+    from latent_mpc.harness.methods import PolicyError
+    from latent_mpc.learning.checkpoint import CheckpointError
+    from latent_mpc.sim import NetError, SumoError, TrafficError
+
     try:
         ns.func(ns)
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
+    except (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     return 0

@@ -176,7 +176,7 @@ class EpisodeConfig:
     goal_distance_m: float = F(275.0, "goal distance ahead of the start along the centerline [m]")
     start_speed_mps: float = F(0.0, "ego speed at reset [m/s]")
     start_lane: int = F(-1, "ego lane at reset (0 = outermost); -1 draws one at random [-]")
-    offroad_end_m: float = F(0.5, "episode ends 'off_road' once the footprint is this far past the boundary [m]")
+    offroad_end_m: float = F(2.0, "episode ends 'off_road' once the footprint is this far past the boundary [m]")
 
     def __post_init__(self) -> None:
         _check(self.max_steps >= 1, "episode.max_steps", "must be at least 1", self.max_steps)
@@ -295,11 +295,11 @@ class MPCConfig:
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
     ranges: DecisionRanges = field(default_factory=DecisionRanges)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    max_iter: int = F(100, "solver iteration cap [-]")
-    tol: float = F(1e-6, "solver convergence tolerance [-]")
+    max_iter: int = F(100, "solver iteration cap ('fast' uses at most 50) [-]")
+    tol: float = F(1e-6, "solver convergence tolerance ('fast' uses at least 1e-4, 'authors' 1e-4) [-]")
     max_wall_time_s: float = F(0.0, "wall-time budget per solve, 0 = none (IPOPT checks between iterations) [s]")
     warm_start: bool = F(True, "fast solver: start from the shifted previous solution (primal and dual)")
-    warm_max_iter: int = F(20, "iteration cap of a warm-started solve before the cold retry [-]")
+    warm_max_iter: int = F(15, "iteration cap of a warm-started solve before the cold retry [-]")
     backend: str = F("ipopt", "warm-start NLP solver of the multiple-shooting presets: 'ipopt', 'sqp' (exact-Hessian "
                      "SQP + qrqp) or 'fatrop'; cold starts and failed warm starts always use IPOPT")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
@@ -315,6 +315,82 @@ class MPCConfig:
         _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
         _check(self.backend in ("ipopt", "sqp", "fatrop"), "mpc.backend", "must be ipopt|sqp|fatrop", self.backend)
         _check(self.warm_max_iter >= 1, "mpc.warm_max_iter", "must be >= 1", self.warm_max_iter)
+
+
+# ------------------------------------------------------------------------------------ learning
+
+METHODS = ("ours", "vanilla-rl", "hard-mpc", "soft-mpc")
+TRAINABLE = ("ours", "vanilla-rl")
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft actor-critic (TorchRL SACLoss) as in Sections IV-D and VI-A and the authors' code."""
+
+    hidden: int = F(256, "units per hidden layer of actor and critics [-]")
+    layers: int = F(2, "hidden layers (LeakyReLU) [-]")
+    lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature [-]")
+    gamma: float = F(0.99, "discount factor [-]")
+    tau: float = F(0.005, "target-network smoothing coefficient [-]")
+    alpha_init: float = F(0.12, "initial entropy temperature (tuned automatically) [-]")
+    batch_size: int = F(256, "minibatch size [-]")
+    buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
+    init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
+    update_every: int = F(50, "env steps between update rounds [steps]")
+    updates_per_round: int = F(50, "gradient steps per update round [-]")
+    reward_clip: float = F(-5.0, "rewards below this are clipped to it for the learner (Sec. IV-D) [-]")
+    terminal_reasons: str = F("collision", "episode ends that zero the bootstrap (comma list); others bootstrap")
+
+    def __post_init__(self) -> None:
+        _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
+               (self.hidden, self.layers))
+        _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
+        _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
+        _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)
+        _check(self.buffer_size >= self.batch_size, "sac.buffer_size", "must be >= sac.batch_size", self.buffer_size)
+        _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
+               "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run: budget, evaluation, checkpoints, workers."""
+
+    method: str = F("ours", "'ours' (SAC outputs z for the MPC) or 'vanilla-rl' (SAC outputs (a, delta))")
+    total_steps: int = F(35_000, "environment steps to collect [steps]")
+    seed: int = F(0, "seed of networks, exploration and training episodes")
+    workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
+    eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
+    eval_episodes: int = F(10, "episodes per periodic evaluation [-]")
+    eval_seed: int = F(100_000, "first seed of the periodic evaluation episodes")
+    checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
+    keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
+    threads: int = F(2, "torch intra-op threads [-]")
+    stop_at_success: float = F(1.01, "stop early once a periodic evaluation reaches this success rate [-]")
+
+    def __post_init__(self) -> None:
+        _check(self.method in TRAINABLE, "train.method", f"must be one of {TRAINABLE}", self.method)
+        _check(self.total_steps >= 1, "train.total_steps", "must be >= 1", self.total_steps)
+        _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
+        _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
+        _check(self.eval_every >= 1 and self.checkpoint_every >= 1, "train.eval_every",
+               "eval_every and checkpoint_every must be >= 1", (self.eval_every, self.checkpoint_every))
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation and comparison trials."""
+
+    trials: int = F(100, "trials per method [-]")
+    seed: int = F(1000, "seed of the first trial (trial i uses seed + i, identical across methods)")
+    workers: int = F(1, "worker processes (one SUMO each) [-]")
+    noise_pct: float = F(0.0, "uniform observation noise, percent of each feature's range (Table III) [%]")
+    log_steps: bool = F(True, "write per-step Parquet logs (steps, vehicles) next to episodes.csv")
+
+    def __post_init__(self) -> None:
+        _check(self.trials >= 1, "eval.trials", "must be >= 1", self.trials)
+        _check(1 <= self.workers <= 64, "eval.workers", "must be in [1, 64]", self.workers)
+        _check(0.0 <= self.noise_pct <= 100.0, "eval.noise_pct", "must be in [0, 100] %", self.noise_pct)
 
 
 # ----------------------------------------------------------------------------------- top level
@@ -342,6 +418,9 @@ class Config:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mpc", dataclasses.replace(self.mpc, dt_s=self.env.step_s, ego=self.env.ego))

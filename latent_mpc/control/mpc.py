@@ -57,8 +57,9 @@ def preset(cfg: MPCConfig) -> Preset:
     """The solver settings behind ``cfg.solver``."""
     if cfg.solver == "paper":
         return Preset("single", "euler", 1, False, cfg.tol, cfg.max_iter, cfg.q_u, cfg.q_du)
-    if cfg.solver == "fast":
-        return Preset("multiple", "euler", 1, cfg.warm_start, cfg.tol, cfg.max_iter, cfg.q_u, cfg.q_du)
+    if cfg.solver == "fast":  # the authors' tolerance; a capped budget (failures fall back, counted)
+        return Preset("multiple", "euler", 1, cfg.warm_start, max(cfg.tol, 1e-4), min(cfg.max_iter, 50), cfg.q_u,
+                      cfg.q_du)
     return Preset("multiple", "rk4", 4, True, 1e-4, 100, (0.1, 0.1), (1.0, 1.0))
 
 

@@ -1,7 +1,8 @@
 """One loop that runs an episode for every controller and method (no per-method copies).
 
-A controller is ``(obs, info) -> action`` with ``reset()``; it may expose ``step_log() -> dict`` of
-extra per-step columns (MPC solve time, x_ref, plan) that the logger stores next to the step.
+A controller is ``(obs, info) -> action`` with ``reset()``. Extra per-step columns (MPC solve time,
+x_ref, plan) come from ``info['mpc_log']`` (set by a method's env wrapper) and from the controller's
+optional ``step_log() -> dict``; the logger stores them next to the step.
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ def run_episode(env, controller: Callable, seed: int, episode: int = 0,
         obs, reward, terminated, truncated, info = env.step(action)
         ret += reward
         steps += 1
-        extra = step_log() if step_log is not None else None
-        if extra:
-            if np.isfinite(extra.get("solve_time_s", np.nan)):
-                solve_times.append(extra["solve_time_s"])
-            fallbacks += int(extra.get("fallback", False))
+        extra = dict(info.get("mpc_log", {}))
+        if step_log is not None:
+            extra.update(step_log())
+        if np.isfinite(extra.get("solve_time_s", np.nan)):
+            solve_times.append(extra["solve_time_s"])
+        fallbacks += int(extra.get("fallback", False))
         if logger is not None:
             logger.record(episode, obs, info, action, reward, extra)
         if terminated or truncated:
@@ -44,4 +46,5 @@ def run_episode(env, controller: Callable, seed: int, episode: int = 0,
     row["solve_time_mean_s"] = float(np.mean(solve_times)) if solve_times else np.nan
     row["solves"] = len(solve_times)
     row["fallbacks"] = fallbacks
+    row["solve_times"] = solve_times  # a list: the caller aggregates it and drops it from CSVs
     return row

@@ -42,7 +42,7 @@ def rollout(cfg: Config, controller: str, episodes: int, seed: int, out: str | P
             rows.append(run_episode(env, ctl, seed + i, i, logger))
             progress.update(1, steps=rows[-1]["steps"], note=rows[-1]["reason"])
         logger.write(run)
-        pd.DataFrame(rows).to_csv(run / "episodes.csv", index=False)
+        pd.DataFrame(rows).drop(columns="solve_times").to_csv(run / "episodes.csv", index=False)
     finally:
         env.close()
     return run

@@ -1,0 +1,232 @@
+"""``compare``, ``noise`` and ``transfer``: evaluate methods on identical seeded trials; write the tables.
+
+Every method gets fresh controllers and the same trial seeds (trial i uses seed + i, so each trial
+starts identically for every method). Trials run in this process or in worker processes (one SUMO
+each); a worker that dies is reported, the pool is restarted and only its unfinished trials are run
+again, so no finished trial is lost.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import json
+import multiprocessing as mp
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
+from latent_mpc.harness.episodes import run_episode
+from latent_mpc.harness.logs import EpisodeLogger
+from latent_mpc.harness.methods import USES_ORACLE, ObservationNoise, controller, load_policy, method_env
+from latent_mpc.harness.progress import Progress
+from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
+from latent_mpc.harness.stats import wilson
+
+POLICY_DIR = REPO / "policies"
+CHUNK = 5  # trials per worker job
+#: A larger vehicle for the transfer study (a police-car-like sedan): longer, wider, longer wheelbase.
+TRANSFER_EGO = {"length_m": 5.1, "width_m": 2.0, "wheelbase_m": 3.05, "throttle_gain_mps2": 3.5,
+                "brake_gain_mps2": 7.0}
+
+_WORKER: dict = {}  # per-process cache: the one environment of this process
+
+
+def default_policy(method: str) -> Path:
+    """Shipped policy of a trainable method."""
+    return POLICY_DIR / f"{method}.pt"
+
+
+def _env_for(cfg: Config):
+    """This process's RingRoadEnv for ``cfg.env`` (libsumo: one per process, rebuilt if the config changes)."""
+    from latent_mpc.sim import RingRoadEnv
+
+    key = json.dumps(dataclasses.asdict(cfg.env), sort_keys=True, default=str)
+    if _WORKER.get("key") != key:
+        if "env" in _WORKER:
+            _WORKER["env"].close()
+        _WORKER.update(key=key, env=RingRoadEnv(cfg.env))
+    return _WORKER["env"]
+
+
+def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], first_index: int,
+               log_steps: bool) -> tuple[list[dict], pd.DataFrame | None, pd.DataFrame | None]:
+    """Run ``seeds`` for one method in this process; returns episode rows and optional step logs."""
+    base = _env_for(cfg)
+    env = method_env(method, base, cfg.mpc)
+    if cfg.eval.noise_pct > 0:
+        env = ObservationNoise(env, cfg.eval.noise_pct)
+    agent = None
+    if method in TRAINABLE:
+        agent = load_policy(policy or default_policy(method), method, env.observation_space.shape[0], cfg)
+    ctl = controller(method, env, cfg, agent)
+    logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
+    rows = []
+    for j, s in enumerate(seeds):
+        row = run_episode(env, ctl, s, first_index + j, logger)
+        row["method"] = method
+        rows.append(row)
+    if logger is None:
+        return rows, None, None
+    steps, veh = pd.DataFrame(logger.steps), pd.DataFrame(logger.vehicles)
+    steps.insert(0, "method", method)
+    veh.insert(0, "method", method)
+    return rows, steps, veh
+
+
+def _jobs(methods: list[str], trials: int, seed: int) -> list[tuple[str, list[int], int]]:
+    return [(m, list(range(seed + i, seed + min(i + CHUNK, trials))), i) for m in methods
+            for i in range(0, trials, CHUNK)]
+
+
+def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None],
+                     label: str = "trials") -> tuple[list[dict], list[pd.DataFrame], list[pd.DataFrame], int]:
+    """All trials of all methods: (rows, step logs, vehicle logs, worker restarts)."""
+    ev = cfg.eval
+    jobs = _jobs(methods, ev.trials, ev.seed)
+    results: dict[int, tuple] = {}
+    progress = Progress(len(methods) * ev.trials, label)
+    restarts = 0
+    if ev.workers == 1:
+        for k, (m, seeds, first) in enumerate(jobs):
+            results[k] = run_trials(cfg, m, policies.get(m), seeds, first, ev.log_steps)
+            progress.update(len(seeds), steps=sum(r["steps"] for r in results[k][0]), note=m)
+    else:
+        pending = dict(enumerate(jobs))
+        while pending:
+            ctx = mp.get_context("spawn")
+            with cf.ProcessPoolExecutor(ev.workers, mp_context=ctx) as pool:
+                futs = {pool.submit(run_trials, cfg, m, policies.get(m), seeds, first, ev.log_steps): k
+                        for k, (m, seeds, first) in pending.items()}
+                try:
+                    for fut in cf.as_completed(futs):
+                        k = futs[fut]
+                        results[k] = fut.result()
+                        pending.pop(k)
+                        progress.update(len(jobs[k][1]), steps=sum(r["steps"] for r in results[k][0]),
+                                        note=jobs[k][0])
+                except cf.process.BrokenProcessPool as exc:
+                    restarts += 1
+                    print(f"[{label}] a worker process died ({exc}); {len(pending)} unfinished job(s) are run again "
+                          f"in a new pool ({len(results)} finished job(s) kept)", flush=True)
+                    if restarts > 5:
+                        raise RuntimeError(f"worker processes keep dying ({restarts} restarts); giving up with "
+                                           f"{len(results)} of {len(jobs)} jobs finished") from exc
+    rows, steps, veh = [], [], []
+    for k in sorted(results):
+        r, s, v = results[k]
+        rows += r
+        if s is not None:
+            steps.append(s)
+            veh.append(v)
+    return rows, steps, veh, restarts
+
+
+def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
+    """Table I: one row per method with rates (95 % Wilson intervals), speed and MPC solve times."""
+    out = []
+    df = pd.DataFrame(rows)
+    for method, g in df.groupby("method", sort=False):
+        n = len(g)
+        row = {"method": method, "uses_oracle": USES_ORACLE[method], "uses_prediction": USES_ORACLE[method],
+               "trials": n}
+        for key in ("success", "collision", "timeout", "off_road", "ego_lost"):
+            k = int(g[key].sum())
+            lo, hi = wilson(k, n)
+            row.update({f"{key}_pct": 100.0 * k / n, f"{key}_ci_low_pct": 100 * lo, f"{key}_ci_high_pct": 100 * hi})
+        row["mean_speed_mps"] = float(g["mean_speed_mps"].mean())
+        times = np.concatenate([np.asarray(t, dtype=float) for t in g["solve_times"]]) if len(g) else np.zeros(0)
+        has = len(times) > 0
+        row.update(solve_time_mean_s=float(times.mean()) if has else np.nan,
+                   solve_time_median_s=float(np.median(times)) if has else np.nan,
+                   solve_time_p95_s=float(np.percentile(times, 95)) if has else np.nan,
+                   solves=len(times), fallback_steps=int(g["fallbacks"].sum()),
+                   seeds=f"{seed}..{seed + n - 1}")
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def _write(run: Path, rows, steps, veh, table: pd.DataFrame, extra: dict) -> None:
+    pd.DataFrame(rows).drop(columns="solve_times").to_csv(run / "episodes.csv", index=False)
+    table.to_csv(run / "table.csv", index=False)
+    if steps:
+        pd.concat(steps, ignore_index=True).to_parquet(run / "steps.parquet", index=False)
+        pd.concat(veh, ignore_index=True).to_parquet(run / "vehicles.parquet", index=False)
+    info = json.loads((run / "run.json").read_text())
+    info.update(extra)
+    (run / "run.json").write_text(json.dumps(info, indent=2, default=str))
+
+
+def format_table(table: pd.DataFrame) -> str:
+    """Markdown version of Table I."""
+    lines = ["| method | oracle | pred. | succ. % [95% CI] | coll. % | time-out % | off-road % | speed m/s | "
+             "solve mean / median / p95 s |", "|---|---|---|---|---|---|---|---|---|"]
+    for _, r in table.iterrows():
+        solve = ("-" if np.isnan(r.solve_time_mean_s) else
+                 f"{r.solve_time_mean_s:.4f} / {r.solve_time_median_s:.4f} / {r.solve_time_p95_s:.4f}")
+        lines.append(f"| {r.method} | {'yes' if r.uses_oracle else '-'} | {'yes' if r.uses_prediction else '-'} | "
+                     f"{r.success_pct:.0f} [{r.success_ci_low_pct:.0f}, {r.success_ci_high_pct:.0f}] | "
+                     f"{r.collision_pct:.0f} | {r.timeout_pct:.0f} | {r.off_road_pct:.0f} | {r.mean_speed_mps:.2f} | "
+                     f"{solve} |")
+    return "\n".join(lines)
+
+
+def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], out: str | Path | None) -> Path:
+    """The comparison of Table I; writes table.csv, table.md, episodes.csv and the step logs."""
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
+    run = new_run_dir("compare", cfg.eval.seed, out)
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods,
+                                             "policies": {m: str(policies.get(m) or default_policy(m))
+                                                          for m in methods if m in TRAINABLE}})
+    rows, steps, veh, restarts = evaluate_methods(cfg, methods, policies, "compare")
+    table = summarize(rows, cfg.eval.seed)
+    _write(run, rows, steps, veh, table, {"worker_restarts": restarts})
+    (run / "table.md").write_text(format_table(table) + "\n")
+    return run
+
+
+def noise_study(cfg: Config, levels: list[float], methods: list[str], policies: dict, out) -> Path:
+    """Table III: success of the learned methods under uniform observation noise."""
+    run = new_run_dir("noise", cfg.eval.seed, out)
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": "noise", "levels": levels, "methods": methods})
+    all_rows, tables = [], []
+    for p in levels:
+        c = replace_path(cfg, "eval.noise_pct", float(p))
+        c = replace_path(c, "eval.log_steps", False)
+        rows, _, _, _ = evaluate_methods(c, methods, policies, f"noise {p:g}%")
+        for r in rows:
+            r["noise_pct"] = p
+        all_rows += rows
+        t = summarize(rows, cfg.eval.seed)
+        t.insert(1, "noise_pct", p)
+        tables.append(t)
+    table = pd.concat(tables, ignore_index=True)
+    base = table[table.noise_pct == levels[0]].set_index("method")["success_pct"]
+    table["loss_pct_points"] = [base[m] - s for m, s in zip(table.method, table.success_pct)]
+    _write(run, all_rows, [], [], table, {})
+    return run
+
+
+def transfer_study(cfg: Config, methods: list[str], policies: dict, out) -> Path:
+    """Robustness to another vehicle (TRANSFER_EGO) without retraining, next to the trained vehicle."""
+    run = new_run_dir("transfer", cfg.eval.seed, out)
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": "transfer", "transfer_ego": TRANSFER_EGO})
+    all_rows, tables = [], []
+    for name, ego in (("trained", {}), ("transfer", TRANSFER_EGO)):
+        c = replace_path(cfg, "eval.log_steps", False)
+        for k, v in ego.items():
+            c = replace_path(c, f"env.ego.{k}", v)
+        rows, _, _, _ = evaluate_methods(c, methods, policies, f"vehicle {name}")
+        for r in rows:
+            r["vehicle"] = name
+        all_rows += rows
+        t = summarize(rows, cfg.eval.seed)
+        t.insert(1, "vehicle", name)
+        tables.append(t)
+    table = pd.concat(tables, ignore_index=True)
+    _write(run, all_rows, [], [], table, {})
+    return run

@@ -1,0 +1,134 @@
+"""The four methods behind one interface: an environment to act in and a controller to act with.
+
+| method     | acts on      | controller                  | oracle | prediction |
+|------------|--------------|-----------------------------|--------|------------|
+| ours       | z (Table II) | SAC policy -> ReferenceMPC  | no     | no         |
+| vanilla-rl | (a, delta)   | SAC policy                  | no     | no         |
+| hard-mpc   | (a, delta)   | Hard-MPC on oracle states   | yes    | const. vel.|
+| soft-mpc   | (a, delta)   | Soft-MPC on oracle states   | yes    | const. vel.|
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from baselines.oracle_mpc import hard_mpc, soft_mpc
+from baselines.vanilla_rl import ControlGuard
+from latent_mpc.config import METHODS, Config, MPCConfig
+from latent_mpc.harness.latent_env import LatentMPCEnv
+from latent_mpc.learning.sac import SACAgent
+from latent_mpc.sim import RingRoadEnv
+
+USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
+POLICY_FORMAT = "latent-mpc-policy/1"
+
+
+class PolicyError(RuntimeError):
+    """A policy file that cannot be used; the message names the file and what is wrong."""
+
+
+def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig) -> gym.Env:
+    """The environment a method acts in (ours: z through the MPC; others: the control)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
+    return LatentMPCEnv(env, mpc_cfg) if method == "ours" else ControlGuard(env)
+
+
+class PolicyController:
+    """A trained SAC policy as a controller (deterministic: the mode of the tanh-Gaussian)."""
+
+    def __init__(self, agent: SACAgent):
+        self.agent = agent
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        return self.agent.act(obs, deterministic=True)
+
+
+def controller(method: str, env: gym.Env, cfg: Config, agent: SACAgent | None = None):
+    """A fresh controller for one method (never shared between methods)."""
+    if method in ("ours", "vanilla-rl"):
+        if agent is None:
+            raise ValueError(f"method {method} needs a trained policy")
+        return PolicyController(agent)
+    road = env.unwrapped.road
+    return hard_mpc(cfg.mpc, road) if method == "hard-mpc" else soft_mpc(cfg.mpc, road)
+
+
+class ObservationNoise(gym.ObservationWrapper):
+    """Uniform noise of ``pct`` % of each feature's range (Table III), seeded per episode.
+
+    Ranges: x~ in [0, goal distance], y in the road width, psi in [-pi/2, pi/2], v in [0, v_max],
+    every lidar beam in [0, range]; the noise is U(-pct/100 * range, +pct/100 * range).
+    """
+
+    def __init__(self, env: gym.Env, pct: float):
+        super().__init__(env)
+        c = env.unwrapped.cfg
+        n = c.lidar.beams
+        width = np.r_[c.episode.goal_distance_m, 2 * env.unwrapped.road.half_width_m, np.pi, c.ego.v_max_mps,
+                      np.full(n, c.lidar.range_m)]
+        self.amplitude = width * pct / 100.0
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, **kwargs):
+        seed = kwargs.get("seed")
+        self.rng = np.random.default_rng(None if seed is None else seed + 7_777_777)
+        return super().reset(**kwargs)
+
+    def observation(self, obs):
+        return (obs + self.rng.uniform(-self.amplitude, self.amplitude)).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------- policy files
+
+
+def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dict) -> Path:
+    """policy.pt (actor + normaliser + what it was trained for) and a sidecar JSON with its sha256."""
+    blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
+            "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
+            "hidden": agent.cfg.hidden, "layers": agent.cfg.layers,
+            "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(blob, path)
+    side = {"sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "method": method, **meta}
+    path.with_suffix(".json").write_text(json.dumps(side, indent=2, default=str))
+    return path
+
+
+def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config) -> SACAgent:
+    """Load and check a policy file for ``method`` and observation size; PolicyError otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise PolicyError(f"policy file {path} does not exist (train one with 'make train METHOD={method}')")
+    side = path.with_suffix(".json")
+    if side.exists():
+        want = json.loads(side.read_text()).get("sha256")
+        if want and hashlib.sha256(path.read_bytes()).hexdigest() != want:
+            raise PolicyError(f"policy file {path} does not match the sha256 in {side} (corrupted?)")
+    try:
+        blob = torch.load(path, weights_only=False)
+    except Exception as exc:  # torch raises many types for unreadable files
+        raise PolicyError(f"policy file {path} is not readable: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
+        raise PolicyError(f"{path} is not a {POLICY_FORMAT} file")
+    if blob["method"] != method:
+        raise PolicyError(f"{path} was trained for method '{blob['method']}', not '{method}'")
+    if blob["obs_dim"] != obs_dim:
+        raise PolicyError(f"{path} expects observations of size {blob['obs_dim']}, the environment gives {obs_dim} "
+                          "(different lidar.beams?)")
+    import dataclasses
+
+    sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"])
+    agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)
+    agent.actor.load_state_dict(blob["actor"])
+    agent.norm.load_state_dict(blob["norm"])
+    return agent

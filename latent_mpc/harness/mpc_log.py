@@ -1,0 +1,36 @@
+"""What every MPC-driven method records per step, and the goal state the MPCs track."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from latent_mpc.config import EgoConfig
+from latent_mpc.control import MPCSolution
+from latent_mpc.sim.geometry import to_global
+from latent_mpc.sim.network import Road
+
+
+def goal_state(info: dict, ego: EgoConfig) -> np.ndarray:
+    """x_g: the goal point on the road centre, aligned with the road, at the speed limit."""
+    return np.array([info["x_goal_m"], 0.0, 0.0, ego.v_max_mps])
+
+
+def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
+    """Per-step columns: solve time/success/status, fallback, x_ref and the plan in the global frame."""
+    out = {"solve_time_s": np.nan, "mpc_success": False, "mpc_status": "not solved", "mpc_iterations": 0,
+           "fallback": source != "mpc", "control_source": source, "nonfinite_action": nonfinite,
+           "x_ref": np.nan, "y_ref": np.nan, "psi_ref": np.nan, "v_ref": np.nan, "X_ref": np.nan, "Y_ref": np.nan,
+           "plan_X": [], "plan_Y": []}
+    if sol is None:
+        return out
+    out.update(solve_time_s=sol.solve_time_s, mpc_success=sol.success, mpc_status=sol.status,
+               mpc_iterations=sol.iterations)
+    line = road.centerline
+    if sol.x_ref is not None:
+        X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
+        out.update(x_ref=sol.x_ref[0], y_ref=sol.x_ref[1], psi_ref=sol.x_ref[2], v_ref=sol.x_ref[3],
+                   X_ref=float(X[0]), Y_ref=float(Y[0]))
+    if sol.success:
+        PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
+        out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
+    return out

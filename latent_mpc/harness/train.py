@@ -1,0 +1,332 @@
+"""``python -m latent_mpc train``: SAC for ours (z -> MPC) or Vanilla-RL, with checkpoints and resume.
+
+Algorithm 2 of the paper: uniformly random actions for the first ``sac.init_random_steps``, then the
+policy; every ``sac.update_every`` steps ``sac.updates_per_round`` gradient steps. The learner sees
+rewards clipped at ``sac.reward_clip`` and a terminal flag only for ``sac.terminal_reasons``.
+Checkpoints and evaluations happen between episodes, so a resumed run continues exactly as an
+uninterrupted one would (same episode seeds, same RNG streams).
+
+Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
+evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from latent_mpc.config import Config, to_dict
+from latent_mpc.harness.episodes import run_episode
+from latent_mpc.harness.methods import PolicyController, method_env, save_policy
+from latent_mpc.harness.progress import Progress
+from latent_mpc.harness.rundir import new_run_dir, write_run_info
+from latent_mpc.learning import checkpoint
+from latent_mpc.learning.sac import SACAgent
+from latent_mpc.sim import RingRoadEnv
+
+log = logging.getLogger(__name__)
+WORKER_ERRORS = (EOFError, BrokenPipeError, ConnectionResetError, RuntimeError)
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """Seed of training episode ``episode`` of a run seeded ``seed`` (disjoint from evaluation seeds)."""
+    return seed * 1_000_003 + episode
+
+
+class CsvLog:
+    """Append-only CSV with a fixed header (survives resume)."""
+
+    def __init__(self, path: Path, fields: list[str]):
+        self.path, self.fields = path, fields
+        if not path.exists():
+            with open(path, "w", newline="") as f:
+                csv.DictWriter(f, fields).writeheader()
+
+    def write(self, row: dict) -> None:
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
+
+
+METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision", "timeout", "off_road", "steps",
+           "mean_speed_mps", "fallbacks", "solve_time_mean_s", "env_steps_per_s", "updates", "updates_per_s",
+           "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
+EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
+         "mean_speed_mps", "mean_return"]
+
+
+def evaluate(env: gym.Env, agent: SACAgent, seeds: list[int]) -> dict:
+    """Deterministic policy on fixed seeds: rates and means."""
+    rows = [run_episode(env, PolicyController(agent), s, i) for i, s in enumerate(seeds)]
+    rate = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
+    return {"episodes": len(rows), "success_rate": rate("success"), "collision_rate": rate("collision"),
+            "timeout_rate": rate("timeout"), "off_road_rate": rate("off_road"),
+            "mean_speed_mps": rate("mean_speed_mps"), "mean_return": rate("return")}
+
+
+class _Collector:
+    """Steps one env (in this process) or ``workers`` envs (each in its own process) with one policy.
+
+    Yields finished transitions and finished-episode summaries; a dead worker process is reported,
+    the worker pool restarted with fresh seeds, and collection goes on.
+    """
+
+    def __init__(self, cfg: Config, make_env, seed: int, start_episode: int):
+        self.cfg, self.make_env = cfg, make_env
+        self.workers = cfg.train.workers
+        self.seed, self.episode = seed, start_episode
+        self.restarts = 0
+        self.env = make_env() if self.workers == 1 else None
+        self.vec = None
+        self._stats: list[dict] = []
+        self.obs = None
+
+    def _start_vec(self) -> None:
+        fns = [self.make_env] * self.workers
+        self.vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+        seeds = [episode_seed(self.seed, 10_000_000 * (self.restarts + 1) + i) for i in range(self.workers)]
+        self.obs, _ = self.vec.reset(seed=seeds)
+        self._stats = [{"return": 0.0, "steps": 0, "fallbacks": 0} for _ in range(self.workers)]
+
+    def reset_single(self):
+        s = episode_seed(self.seed, self.episode)
+        self.obs, self.info = self.env.reset(seed=s)
+        self._stats = [{"return": 0.0, "steps": 0, "fallbacks": 0, "seed": s, "solve": []}]
+        return self.obs
+
+    def step(self, actions: np.ndarray):
+        """One step of every env: (obs, actions, rewards, next_obs, terminal, finished episode rows)."""
+        if self.workers == 1:
+            obs = self.obs
+            nxt, r, term, trunc, info = self.env.step(actions[0])
+            st = self._stats[0]
+            st["return"] += r
+            st["steps"] += 1
+            mlog = info.get("mpc_log", {})
+            st["fallbacks"] += int(mlog.get("fallback", False))
+            if np.isfinite(mlog.get("solve_time_s", np.nan)):
+                st["solve"].append(mlog["solve_time_s"])
+            terminal = np.array([info["reason"] in self._terminal])
+            done_rows = []
+            if term or trunc:
+                done_rows.append(self._row(info, st))
+                self.episode += 1
+                self.obs = None
+            else:
+                self.obs = nxt
+            return obs[None], actions, np.array([r]), nxt[None], terminal, done_rows
+        if self.vec is None:
+            self._start_vec()
+        obs = self.obs
+        try:
+            nxt, r, term, trunc, info = self.vec.step(actions)
+        except WORKER_ERRORS as exc:
+            log.error("a collection worker died (%s: %s); restarting %d workers", type(exc).__name__, exc,
+                      self.workers)
+            print(f"[train] worker died ({type(exc).__name__}: {exc}); restarting the worker pool", flush=True)
+            self.close()
+            self.restarts += 1
+            self._start_vec()
+            return None
+        done = term | trunc
+        next_obs = nxt.copy()
+        terminal = np.zeros(self.workers, dtype=bool)
+        rows = []
+        for i in range(self.workers):
+            src = info["final_info"] if done[i] else info  # vector infos are dicts of per-env arrays
+            st = self._stats[i]
+            st["return"] += float(r[i])
+            st["steps"] += 1
+            mlog = src.get("mpc_log", {})
+            if "fallback" in mlog:
+                st["fallbacks"] += int(mlog["fallback"][i])
+            if "solve_time_s" in mlog and np.isfinite(mlog["solve_time_s"][i]):
+                st.setdefault("solve", []).append(float(mlog["solve_time_s"][i]))
+            if done[i]:
+                fin = {"reason": str(src["reason"][i]), "mean_speed_mps": float(src["mean_speed_mps"][i])}
+                next_obs[i] = info["final_obs"][i]
+                terminal[i] = fin["reason"] in self._terminal
+                rows.append(self._row(fin, st))
+                self.episode += 1
+                self._stats[i] = {"return": 0.0, "steps": 0, "fallbacks": 0}
+        self.obs = nxt
+        return obs, actions, r, next_obs, terminal, rows
+
+    @property
+    def _terminal(self) -> set[str]:
+        return set(self.cfg.sac.terminal_reasons.split(","))
+
+    def _row(self, info: dict, st: dict) -> dict:
+        reason = info["reason"]
+        return {"episode": self.episode, "seed": st.get("seed", -1), "return": st["return"], "reason": reason,
+                "success": reason == "success", "collision": reason == "collision", "timeout": reason == "timeout",
+                "off_road": reason == "off_road", "steps": st["steps"], "mean_speed_mps": info["mean_speed_mps"],
+                "fallbacks": st["fallbacks"],
+                "solve_time_mean_s": float(np.mean(st["solve"])) if st.get("solve") else np.nan}
+
+    def close(self) -> None:
+        if self.vec is not None:
+            try:
+                self.vec.close(terminate=True)
+            except Exception:  # a pool with a dead worker may fail to close cleanly; it is discarded anyway
+                pass
+            self.vec = None
+
+
+def _make_method_env(cfg: Config):
+    """A picklable factory: the method's env in whichever process calls it."""
+    return method_env(cfg.train.method, RingRoadEnv(cfg.env), cfg.mpc)
+
+
+class _EnvFactory:
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+
+    def __call__(self):
+        return _make_method_env(self.cfg)
+
+
+def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None = None) -> Path:
+    """Train; returns the run directory. ``resume`` continues a run from its newest verified checkpoint."""
+    tc = cfg.train
+    torch.set_num_threads(tc.threads)
+    if resume:
+        run = Path(resume)
+        ck = checkpoint.latest(run / "checkpoints")  # raises CheckpointError naming the files
+        saved = json.loads((run / "config.json").read_text())
+        if saved != json.loads(json.dumps(to_dict(cfg), default=str)):
+            log.warning("resuming %s with a config that differs from its config.json; using the saved run's", run)
+            print(f"[train] note: --resume uses the configuration stored in {run}/config.json", flush=True)
+        from latent_mpc.cliargs import build
+
+        cfg = _config_from_dict(saved, build)
+        tc = cfg.train
+    else:
+        run = new_run_dir(f"train-{tc.method}", tc.seed, out)
+        write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
+    factory = _EnvFactory(cfg)
+    eval_env = None
+    collector = _Collector(cfg, factory, tc.seed, 0)
+    probe = collector.env if collector.env is not None else factory()
+    low, high = probe.action_space.low, probe.action_space.high
+    obs_dim = probe.observation_space.shape[0]
+    if collector.env is None:
+        eval_env = probe  # workers collect; this process's single SUMO evaluates
+    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed)
+    rng = np.random.default_rng(tc.seed)
+    step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
+    if resume:
+        parts, meta = checkpoint.load(ck)
+        agent.load_state(parts)
+        rng.bit_generator.state = parts["rng"]["numpy"]
+        torch.set_rng_state(parts["rng"]["torch"])
+        step, collector.episode, wall0 = meta["step"], meta["episode"], meta["wall_s"]
+        next_eval, next_ckpt, best = meta["next_eval"], meta["next_ckpt"], meta.get("best_success", -1.0)
+        print(f"[train] resumed {run} at step {step} (episode {collector.episode}) from {ck.name}", flush=True)
+    metrics = CsvLog(run / "metrics.csv", METRICS)
+    evals = CsvLog(run / "evals.csv", EVALS)
+    progress = Progress(tc.total_steps, "train steps", every_s=5.0)
+    progress.done = step
+    t_start = time.perf_counter() - wall0
+    losses: dict[str, float] = {}
+    ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
+    recent: list[bool] = []
+    eval_seeds = [tc.eval_seed + i for i in range(tc.eval_episodes)]
+    try:
+        if collector.workers == 1:
+            collector.reset_single()
+        while step < tc.total_steps:
+            if collector.workers == 1 and collector.obs is None:
+                collector.reset_single()
+            if collector.workers > 1 and collector.vec is None:
+                collector._start_vec()
+            n = collector.workers
+            if step < cfg.sac.init_random_steps:
+                actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
+            else:
+                actions = agent.act(collector.obs.reshape(n, -1), deterministic=False)
+            out_step = collector.step(actions)
+            if out_step is None:
+                continue
+            o, a, r, o2, terminal, rows = out_step
+            agent.store(o, a, r, o2, terminal)
+            prev = step
+            step += n
+            ep_steps += n
+            progress.update(n, steps=n, note=f"episodes {collector.episode}  recent success "
+                                             f"{np.mean(recent[-20:]) if recent else 0:.0%}")
+            if step >= cfg.sac.init_random_steps:
+                rounds = step // cfg.sac.update_every - prev // cfg.sac.update_every
+                if rounds > 0:
+                    losses = agent.update(rounds * cfg.sac.updates_per_round) or losses
+            for row in rows:
+                dt = time.perf_counter() - t_ep
+                recent.append(row["success"])
+                row.update(step=step, env_steps_per_s=ep_steps / max(dt, 1e-9), updates=agent.updates,
+                           updates_per_s=(agent.updates - upd_ep) / max(dt, 1e-9),
+                           wall_s=time.perf_counter() - t_start, **losses)
+                metrics.write(row)
+                ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
+            if not rows:
+                continue
+            # between episodes: evaluation and checkpoints
+            if step >= next_eval:
+                env_e = eval_env if eval_env is not None else collector.env
+                res = evaluate(env_e, agent, eval_seeds)
+                res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
+                evals.write(res)
+                print(f"[eval] step {step}: success {res['success_rate']:.0%} collision {res['collision_rate']:.0%} "
+                      f"timeout {res['timeout_rate']:.0%} speed {res['mean_speed_mps']:.2f} m/s "
+                      f"wall {res['wall_s']:.0f}s", flush=True)
+                next_eval += tc.eval_every
+                if res["success_rate"] > best:
+                    best = res["success_rate"]
+                    save_policy(run / "best_policy.pt", agent, tc.method, cfg,
+                                {"step": step, "eval": res, "seed": tc.seed})
+                if collector.workers == 1:
+                    collector.obs = None
+                if res["success_rate"] >= tc.stop_at_success:
+                    print(f"[train] stopping early: evaluation success {res['success_rate']:.0%}", flush=True)
+                    break
+            if step >= next_ckpt:
+                next_ckpt += tc.checkpoint_every
+                _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval,
+                            next_ckpt, best, tc.keep_checkpoints)
+    finally:
+        collector.close()
+        for env in {id(e): e for e in (eval_env, collector.env) if e is not None}.values():
+            env.close()
+    _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt, best,
+                tc.keep_checkpoints)
+    save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
+                                                             "wall_s": time.perf_counter() - t_start})
+    return run
+
+
+def _checkpoint(run, agent, rng, step, episode, wall, next_eval, next_ckpt, best, keep) -> None:
+    parts = agent.state()
+    parts["rng"] = {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}
+    meta = {"step": step, "episode": episode, "wall_s": wall, "next_eval": next_eval, "next_ckpt": next_ckpt,
+            "best_success": best, "updates": agent.updates}
+    checkpoint.save(run / "checkpoints", step, parts, meta, keep)
+
+
+def _config_from_dict(d: dict, build) -> Config:
+    """Rebuild a Config from its to_dict form (tuples come back from JSON lists)."""
+    flat: dict = {}
+
+    def walk(prefix: str, node: dict) -> None:
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(f"{prefix}{k}.", v)
+            else:
+                flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+
+    walk("", d)
+    return build(Config, flat)
