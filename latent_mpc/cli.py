@@ -74,6 +74,22 @@ def _cmd_transfer(ns: argparse.Namespace) -> None:
     print(f"wrote {run}")
 
 
+def _cmd_render(ns: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from latent_mpc.harness.render import EpisodeLog, keyframe_sheet, render_animation, render_png
+
+    log = EpisodeLog(ns.run_dir, ns.episode, ns.method)
+    stem = Path(ns.run_dir) / f"episode{ns.episode}"
+    if ns.keyframes:
+        out = keyframe_sheet(log, [float(t) for t in ns.keyframes.split(",")], Path(ns.out or f"{stem}_keyframes.png"))
+    elif ns.at is not None:
+        out = render_png(log, ns.at, Path(ns.out or f"{stem}_t{ns.at:g}.png"), ns.window)
+    else:
+        out = render_animation(log, Path(ns.out or f"{stem}.gif"), every=ns.every, window_m=ns.window)
+    print(f"wrote {out}")
+
+
 def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
@@ -123,6 +139,17 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("transfer", allow_abbrev=False, help="transfer the policies to a larger vehicle")
     _eval_args(tr, "ours,vanilla-rl")
     tr.set_defaults(func=_cmd_transfer)
+
+    rd = sub.add_parser("render", allow_abbrev=False, help="bird's-eye GIF/MP4/PNG of a logged episode")
+    rd.add_argument("run_dir", help="a rollout or compare run directory (with steps.parquet)")
+    rd.add_argument("--episode", type=int, default=0, help="episode index in the logs")
+    rd.add_argument("--method", default=None, help="method to show (compare runs hold several)")
+    rd.add_argument("--out", default=None, help="file.gif | file.mp4 | frames_dir/ | file.png")
+    rd.add_argument("--at", type=float, default=None, help="save one PNG at this time [s]")
+    rd.add_argument("--keyframes", default=None, help="comma-separated times [s] for a key-frame sheet")
+    rd.add_argument("--every", type=int, default=2, help="animate every n-th step [-]")
+    rd.add_argument("--window", type=float, default=60.0, help="camera window width [m]")
+    rd.set_defaults(func=_cmd_render)
     return p
 
 
@@ -133,12 +160,15 @@ def main(argv: list[str] | None = None) -> int:
     from latent_mpc.learning.checkpoint import CheckpointError
     from latent_mpc.sim import NetError, SumoError, TrafficError
 
+    from latent_mpc.harness.render import RenderError
+
+    except_types = (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError, RenderError)
     try:
         ns.func(ns)
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
-    except (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError) as exc:
+    except except_types as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

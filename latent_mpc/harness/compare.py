@@ -12,6 +12,7 @@ import concurrent.futures as cf
 import dataclasses
 import json
 import multiprocessing as mp
+import os
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,16 @@ TRANSFER_EGO = {"length_m": 5.1, "width_m": 2.0, "wheelbase_m": 3.05, "throttle_
                 "brake_gain_mps2": 7.0}
 
 _WORKER: dict = {}  # per-process cache: the one environment of this process
+#: Fault injection (tests): a worker process exits once when it reaches this trial seed; the marker
+#: file records that it happened, so the restarted pool runs the trial normally.
+FAULT_SEED_ENV, FAULT_MARKER_ENV = "LATENT_MPC_FAULT_KILL_SEED", "LATENT_MPC_FAULT_MARKER"
+
+
+def _fault_injection(seed: int) -> None:
+    marker = os.environ.get(FAULT_MARKER_ENV)
+    if os.environ.get(FAULT_SEED_ENV) == str(seed) and marker and not Path(marker).exists():
+        Path(marker).write_text("killed")
+        os._exit(3)
 
 
 def default_policy(method: str) -> Path:
@@ -65,6 +76,7 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
     rows = []
     for j, s in enumerate(seeds):
+        _fault_injection(s)
         row = run_episode(env, ctl, s, first_index + j, logger)
         row["method"] = method
         rows.append(row)

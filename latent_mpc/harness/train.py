@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from latent_mpc.config import Config, to_dict
+from latent_mpc.config import Config, replace_path
 from latent_mpc.harness.episodes import run_episode
 from latent_mpc.harness.methods import PolicyController, method_env, save_policy
 from latent_mpc.harness.progress import Progress
@@ -200,12 +200,12 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
         run = Path(resume)
         ck = checkpoint.latest(run / "checkpoints")  # raises CheckpointError naming the files
         saved = json.loads((run / "config.json").read_text())
-        if saved != json.loads(json.dumps(to_dict(cfg), default=str)):
-            log.warning("resuming %s with a config that differs from its config.json; using the saved run's", run)
-            print(f"[train] note: --resume uses the configuration stored in {run}/config.json", flush=True)
+        print(f"[train] --resume uses the configuration stored in {run}/config.json (total_steps may be "
+              "raised)", flush=True)
         from latent_mpc.cliargs import build
 
-        cfg = _config_from_dict(saved, build)
+        total = cfg.train.total_steps  # the one setting a resume may change: extend the budget
+        cfg = replace_path(_config_from_dict(saved, build), "train.total_steps", total)
         tc = cfg.train
     else:
         run = new_run_dir(f"train-{tc.method}", tc.seed, out)
@@ -241,7 +241,8 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
     try:
         if collector.workers == 1:
             collector.reset_single()
-        while step < tc.total_steps:
+        # a single env finishes its episode past the budget, so every checkpoint is at an episode boundary
+        while step < tc.total_steps or (collector.workers == 1 and collector.obs is not None):
             if collector.workers == 1 and collector.obs is None:
                 collector.reset_single()
             if collector.workers > 1 and collector.vec is None:

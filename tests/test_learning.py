@@ -1,0 +1,106 @@
+"""Training, checkpoints, resume and policy files with real SUMO, CasADi and TorchRL (tiny budgets)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from latent_mpc.cli import main
+from latent_mpc.config import Config, replace_path
+from latent_mpc.harness.methods import PolicyError, load_policy
+from latent_mpc.harness.train import train
+from latent_mpc.learning import checkpoint
+
+TINY = {"train.total_steps": 160, "sac.init_random_steps": 60, "sac.update_every": 20, "sac.updates_per_round": 4,
+        "sac.batch_size": 32, "train.eval_every": 120, "train.eval_episodes": 1, "train.checkpoint_every": 60,
+        "env.episode.max_steps": 40, "train.threads": 1}
+
+
+def tiny(method="vanilla-rl", **kw):
+    cfg = Config()
+    for k, v in {**TINY, "train.method": method, **kw}.items():
+        cfg = replace_path(cfg, k, v)
+    return cfg
+
+
+def params(run):
+    blob = torch.load(run / "policy.pt", weights_only=False)
+    return blob["actor"]
+
+
+@pytest.fixture(scope="module")
+def vanilla_run(tmp_path_factory):
+    return train(tiny(), tmp_path_factory.mktemp("runs") / "vanilla")
+
+
+def test_training_writes_a_self_describing_run(vanilla_run):
+    run = vanilla_run
+    for f in ("config.json", "run.json", "metrics.csv", "evals.csv", "policy.pt", "policy.json", "best_policy.pt"):
+        assert (run / f).exists(), f
+    import pandas as pd
+
+    m = pd.read_csv(run / "metrics.csv")
+    assert m.step.iloc[-1] >= 160 and (m.updates.iloc[-1] > 0)
+    assert {"return", "success", "collision", "timeout", "mean_speed_mps", "env_steps_per_s", "loss_q",
+            "alpha"} <= set(m.columns)
+    assert len(pd.read_csv(run / "evals.csv")) >= 1
+    cks = sorted((run / "checkpoints").glob("step_*"))
+    assert 1 <= len(cks) <= 3 and not checkpoint.verify(cks[-1])
+    assert json.loads((run / "run.json").read_text())["method"] == "vanilla-rl"
+
+
+def test_resume_continues_exactly_like_an_uninterrupted_run(vanilla_run, tmp_path):
+    half = train(tiny(**{"train.total_steps": 80}), tmp_path / "half")
+    resumed = train(tiny(), resume=half)
+    a, b = params(vanilla_run), params(resumed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    ck_a = checkpoint.load(checkpoint.latest(vanilla_run / "checkpoints"))[1]
+    ck_b = checkpoint.load(checkpoint.latest(resumed / "checkpoints"))[1]
+    assert ck_a["step"] == ck_b["step"] and ck_a["updates"] == ck_b["updates"]
+
+
+def test_missing_and_corrupt_checkpoints_are_clear_errors(vanilla_run, tmp_path):
+    run = tmp_path / "copy"
+    shutil.copytree(vanilla_run, run)
+    cks = sorted((run / "checkpoints").glob("step_*"))
+    newest = cks[-1] / "policy.pt"
+    data = newest.read_bytes()
+    newest.write_bytes(data[: len(data) // 2])  # truncated: torch would load garbage or fail later
+    assert checkpoint.latest(run / "checkpoints") == cks[-2]  # falls back to the previous rotation
+    for ck in cks:
+        (ck / "critics.pt").write_bytes(b"\0" * 16)
+    with pytest.raises(checkpoint.CheckpointError, match="critics.pt"):
+        checkpoint.latest(run / "checkpoints")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["train", "--resume", str(empty)]) == 1
+
+
+def test_policy_file_checks(vanilla_run, tmp_path):
+    cfg = Config()
+    agent = load_policy(vanilla_run / "policy.pt", "vanilla-rl", 77, cfg)
+    assert agent.act(np.zeros(77), True).shape == (2,)
+    with pytest.raises(PolicyError, match="trained for method 'vanilla-rl', not 'ours'"):
+        load_policy(vanilla_run / "policy.pt", "ours", 77, cfg)
+    with pytest.raises(PolicyError, match="observations of size 77"):
+        load_policy(vanilla_run / "policy.pt", "vanilla-rl", 40, cfg)
+    with pytest.raises(PolicyError, match="does not exist"):
+        load_policy(tmp_path / "none.pt", "vanilla-rl", 77, cfg)
+    bad = tmp_path / "bad.pt"
+    shutil.copy(vanilla_run / "policy.pt", bad)
+    shutil.copy(vanilla_run / "policy.json", tmp_path / "bad.json")
+    bad.write_bytes(bad.read_bytes()[:100])
+    with pytest.raises(PolicyError, match="sha256"):
+        load_policy(bad, "vanilla-rl", 77, cfg)
+
+
+def test_ours_trains_through_the_mpc(tmp_path):
+    run = train(tiny("ours", **{"train.total_steps": 70, "sac.init_random_steps": 40}), tmp_path / "ours")
+    import pandas as pd
+
+    m = pd.read_csv(run / "metrics.csv")
+    assert m.solve_time_mean_s.notna().all() and (m.updates.iloc[-1] > 0)
+    blob = torch.load(run / "policy.pt", weights_only=False)
+    assert blob["method"] == "ours" and len(blob["action_low"]) == 8

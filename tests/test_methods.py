@@ -1,0 +1,108 @@
+"""The method interfaces: non-finite actions, MPC failures mid-episode, and the compare commands."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from baselines.vanilla_rl import ControlGuard
+from latent_mpc.cli import main
+from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig
+from latent_mpc.harness.latent_env import LatentMPCEnv
+
+
+def test_nan_z_falls_back_and_the_episode_continues(make_env):
+    env = LatentMPCEnv(make_env(EnvConfig(episode=EpisodeConfig(max_steps=30))), MPCConfig())
+    obs, info = env.reset(seed=0)
+    z = np.array([10.0, 0.0, 0.0, 8.0, 1.0, 1.0, 0.0, 1.0])
+    for _ in range(5):
+        obs, *_ , info = env.step(z)
+    assert info["mpc_log"]["mpc_success"] and not info["mpc_log"]["fallback"]
+    obs, r, term, trunc, info = env.step(np.full(8, np.nan))
+    assert info["mpc_log"]["nonfinite_action"] and info["mpc_log"]["control_source"] == "shifted"
+    assert np.all(np.isfinite(obs)) and not term
+    obs, r, term, trunc, info = env.step(z)
+    assert info["mpc_log"]["control_source"] == "mpc"
+
+
+def test_mpc_failures_mid_episode_are_counted_fallbacks(make_env):
+    env = LatentMPCEnv(make_env(EnvConfig(episode=EpisodeConfig(max_steps=25))), MPCConfig(max_iter=1,
+                                                                                           warm_max_iter=1))
+    env.reset(seed=1)
+    sources = []
+    for _ in range(25):
+        obs, r, term, trunc, info = env.step(np.array([10.0, 3.0, 0.5, 8.0, 30.0, 30.0, 30.0, 30.0]))
+        sources.append(info["mpc_log"]["control_source"])
+        if term or trunc:
+            break
+    assert "stop" in sources and all(s in ("mpc", "shifted", "stop") for s in sources)
+    assert env.follower.counts["stop"] == sources.count("stop")
+
+
+def test_vanilla_nan_control_becomes_a_safe_stop(make_env):
+    env = ControlGuard(make_env())
+    env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(np.array([np.nan, 0.0]))
+    assert info["mpc_log"]["nonfinite_action"] and info["control"][0] == pytest.approx(-8.0)
+
+
+@pytest.fixture(scope="module")
+def policies(tmp_path_factory):
+    from test_learning import tiny
+
+    from latent_mpc.harness.train import train
+
+    base = tmp_path_factory.mktemp("pol")
+    ours = train(tiny("ours", **{"train.total_steps": 50, "sac.init_random_steps": 30}), base / "ours")
+    van = train(tiny("vanilla-rl", **{"train.total_steps": 50, "sac.init_random_steps": 30}), base / "van")
+    return ours / "policy.pt", van / "policy.pt"
+
+
+SHORT = ["--episode.max-steps", "40", "--trials", "2", "--seed", "5"]
+
+
+def test_compare_two_trials_all_methods(policies, tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", *SHORT, "--traffic", "simplified", "--policy-ours", str(policies[0]),
+                 "--policy-vanilla", str(policies[1]), "--out", str(out)]) == 0
+    table = pd.read_csv(out / "table.csv")
+    assert table.method.tolist() == ["ours", "vanilla-rl", "hard-mpc", "soft-mpc"]
+    for col in ("method", "trials", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps",
+                "solve_time_mean_s", "solve_time_median_s", "solve_time_p95_s", "success_ci_low_pct",
+                "success_ci_high_pct"):
+        assert col in table.columns
+    assert (table.trials == 2).all()
+    assert table.set_index("method").loc["vanilla-rl", "solves"] == 0
+    assert table.set_index("method").loc["hard-mpc", "solve_time_median_s"] > 0
+    ep = pd.read_csv(out / "episodes.csv")
+    assert len(ep) == 8 and set(ep.seed) == {5, 6}
+    steps = pd.read_parquet(out / "steps.parquet")
+    ours = steps[steps.method == "ours"]
+    assert ours.x_ref.notna().sum() > 0 and "plan_X" in steps.columns
+    # each trial starts identically for every method
+    first = steps[steps.t == 0].groupby("method")[["X", "Y"]].first()
+    assert np.allclose(first.to_numpy(), first.to_numpy()[0])
+    assert "| ours |" in (out / "table.md").read_text()
+
+
+def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch):
+    from latent_mpc.harness import compare as C
+
+    monkeypatch.setenv(C.FAULT_SEED_ENV, "7")
+    monkeypatch.setenv(C.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    out = tmp_path / "cmp"
+    assert main(["compare", "--episode.max-steps", "20", "--trials", "4", "--seed", "5", "--workers", "2",
+                 "--methods", "vanilla-rl", "--policy-vanilla", str(policies[1]), "--out", str(out)]) == 0
+    assert (tmp_path / "killed").exists()
+    ep = pd.read_csv(out / "episodes.csv")
+    assert sorted(ep.seed) == [5, 6, 7, 8]
+
+
+def test_noise_and_transfer_commands(policies, tmp_path):
+    assert main(["noise", *SHORT, "--levels", "0,10", "--policy-ours", str(policies[0]),
+                 "--out", str(tmp_path / "noise")]) == 0
+    t = pd.read_csv(tmp_path / "noise" / "table.csv")
+    assert t.noise_pct.tolist() == [0, 10] and "loss_pct_points" in t
+    assert main(["transfer", *SHORT, "--policy-ours", str(policies[0]), "--policy-vanilla", str(policies[1]),
+                 "--out", str(tmp_path / "tr")]) == 0
+    t = pd.read_csv(tmp_path / "tr" / "table.csv")
+    assert set(t.vehicle) == {"trained", "transfer"}
