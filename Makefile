@@ -25,12 +25,51 @@ test: setup
 nets: setup
 	$(BIN)/python -c "from latent_mpc.config import RoadConfig; from latent_mpc.sim.network import build_ring; print(build_ring(RoadConfig()))"
 
+# A quick look: two keep-lane episodes, rendered to a GIF and a key-frame sheet.
 demo: setup
-	$(BIN)/python -m latent_mpc rollout --controller keep-lane --episodes 2 --seed $(SEED) --out runs/demo-rollout $(ARGS)
+	rm -rf runs/demo
+	$(BIN)/python -m latent_mpc rollout --controller keep-lane --episodes 2 --seed $(SEED) --out runs/demo $(ARGS)
+	$(BIN)/python -m latent_mpc render runs/demo --episode 0 --out runs/demo/episode0.gif --every 3
+	$(BIN)/python -m latent_mpc render runs/demo --episode 0 --keyframes 5,15,25,35 --out runs/demo/keyframes.png
+
+# Train ours (or METHOD=vanilla-rl) with the paper's settings on full traffic (9 mixed participants).
+train: setup
+	$(BIN)/python -m latent_mpc train --method $(METHOD) --train.seed $(SEED) --train.workers $(WORKERS) $(ARGS)
+
+# Table I: all four methods on the same $(TRIALS) seeded trials of simplified traffic, shipped policies.
+compare: setup
+	$(BIN)/python -m latent_mpc compare --trials $(TRIALS) --seed 1000 --traffic simplified --workers $(WORKERS) $(ARGS)
+
+noise: setup
+	$(BIN)/python -m latent_mpc noise --trials $(TRIALS) --seed 1000 --levels 0,2,5,10 --workers $(WORKERS) $(ARGS)
+
+transfer: setup
+	$(BIN)/python -m latent_mpc transfer --trials $(TRIALS) --seed 1000 --workers $(WORKERS) $(ARGS)
 
 benchmark: setup
 	$(BIN)/python benchmarks/env_steps.py
 	$(BIN)/python benchmarks/mpc_solvers.py
+	$(BIN)/python benchmarks/sac_updates.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# The small example results the notebooks run on in CI (real commands at tiny budgets).
+EX := analysis/example_runs
+TINY_TRAIN := --train.total-steps 300 --sac.init-random-steps 120 --sac.updates-per-round 10 --train.eval-every 250 \
+	--train.eval-episodes 1 --train.checkpoint-every 1000 --episode.max-steps 80 --train.threads 1
+TINY_EVAL := --trials 2 --seed 1000 --episode.max-steps 120
+examples: setup
+	rm -rf $(EX) && mkdir -p $(EX)
+	$(BIN)/python -m latent_mpc train --method ours --out $(EX)/train $(TINY_TRAIN)
+	$(BIN)/python -m latent_mpc train --method vanilla-rl --out $(EX)/train-vanilla $(TINY_TRAIN)
+	$(BIN)/python -m latent_mpc compare $(TINY_EVAL) --policy-ours $(EX)/train/policy.pt \
+		--policy-vanilla $(EX)/train-vanilla/policy.pt --out $(EX)/compare
+	$(BIN)/python -m latent_mpc noise $(TINY_EVAL) --levels 0,5 --policy-ours $(EX)/train/policy.pt --out $(EX)/noise
+	$(BIN)/python -m latent_mpc transfer $(TINY_EVAL) --policy-ours $(EX)/train/policy.pt \
+		--policy-vanilla $(EX)/train-vanilla/policy.pt --out $(EX)/transfer
+	rm -rf $(EX)/*/checkpoints $(EX)/*/best_policy.*
+
+# Execute the notebooks against the newest real runs under runs/ (falls back to the examples).
+notebooks: setup
+	cd analysis && for nb in 0*.ipynb; do ../$(BIN)/jupyter-execute --inplace $$nb || exit 1; done

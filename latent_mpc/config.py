@@ -203,7 +203,8 @@ class SumoConfig:
 
     collision_action: str = F("warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
     extra_args: str = F("", "further SUMO options, space separated")
-    fcd_output: str = F("", "write SUMO fcd-output (for sumo-gui replay) to this file")
+    fcd_output: str = F("", "write SUMO fcd-output (sumo-gui replay) here; '{reset}' in the name is replaced by "
+                              "the episode's reset count (1, 2, ...) so each episode gets its own file")
 
     def __post_init__(self) -> None:
         _check(self.collision_action in ("none", "warn", "teleport", "remove"), "sumo.collision_action",
@@ -299,6 +300,8 @@ class MPCConfig:
     tol: float = F(1e-6, "solver convergence tolerance ('fast' uses at least 1e-4, 'authors' 1e-4) [-]")
     max_wall_time_s: float = F(0.0, "wall-time budget per solve, 0 = none (IPOPT checks between iterations) [s]")
     warm_start: bool = F(True, "fast solver: start from the shifted previous solution (primal and dual)")
+    actuate_suboptimal: bool = F(True, "ours: actuate a non-converged solve (its in-bounds controls rolled out "
+                                       "through the model: feasible, not optimal); Hard/Soft-MPC never do")
     warm_max_iter: int = F(15, "iteration cap of a warm-started solve before the cold retry [-]")
     backend: str = F("ipopt", "warm-start NLP solver of the multiple-shooting presets: 'ipopt', 'sqp' (exact-Hessian "
                      "SQP + qrqp) or 'fatrop'; cold starts and failed warm starts always use IPOPT")

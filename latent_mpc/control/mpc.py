@@ -77,6 +77,7 @@ class MPCSolution:
     x_ref: np.ndarray | None = None  # (4,) absolute reference state (ours)
     q_ref: np.ndarray | None = None  # (4,) reference weights Q_ref = z_Q * Q_x (ours)
     inputs_clipped: bool = False  # z or x0 were outside their ranges and were clipped
+    usable: bool = False  # may be actuated: converged, or (reference MPC) a non-converged plan, see below
 
 
 def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -328,7 +329,8 @@ class _Planner:
         res = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg, **warm_kw)
         stats = solver.stats()
         iterations = int(stats.get("iter_count", 0))
-        if warm_kw and not stats.get("success", False):  # the warm start did not converge: retry cold
+        suboptimal_ok = self.variant == "reference" and cfg.actuate_suboptimal
+        if warm_kw and not stats.get("success", False) and not suboptimal_ok:  # not converged: retry cold
             res = self._cold(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
             stats = self._cold.stats()
             iterations += int(stats.get("iter_count", 0))
@@ -337,25 +339,38 @@ class _Planner:
         X, U = (np.array(a) for a in self._traj(w, p))
         X = X + shift
         ok = bool(stats.get("success", False)) and np.all(np.isfinite(w))
-        if ok:
+        usable = ok
+        if not ok and suboptimal_ok and np.all(np.isfinite(U)):
+            # IPOPT keeps every iterate inside the control box, and the reference MPC has no other
+            # constraints: the iterate's controls, rolled out through the model, are a feasible plan.
+            U = np.clip(U, [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad])
+            X = self._rollout(x0, U)
+            usable = True
+        if ok or usable:  # a usable iterate's multipliers are as good a start as any
             self._warm = {"x": X.copy(), "u": U.copy(), "lam_x": np.array(res["lam_x"]).reshape(-1),
                           "lam_g": np.array(res["lam_g"]).reshape(-1)}
         elif np.all(np.isfinite(w)):  # the last iterate is a better start than a roll-out; its duals are not
             self._warm = {"x": X.copy(), "u": U.copy(), "primal_only": True}
         else:
             self._warm = None
-        return MPCSolution(u=U, x=X, cost=float(res["f"]), success=ok, status=str(stats.get("return_status", "")),
+        cost = float(res["f"]) if ok else self.objective(x0, u_prev, x_goal, U, x_ref, q_ref)
+        return MPCSolution(u=U, x=X, cost=cost, success=ok, usable=usable,
+                           status=str(stats.get("return_status", "")),
                            iterations=iterations, solve_time_s=dt,
                            x_ref=None if x_ref is None else np.asarray(x_ref, dtype=float).copy(),
                            q_ref=None if q_ref is None else np.asarray(q_ref, dtype=float).copy(),
                            inputs_clipped=clipped)
 
-    def objective(self, x0, u_prev, x_goal, U: np.ndarray, x_ref=None, q_ref=None) -> float:
-        """The objective (mpc_re) of a control sequence U (N, 2) rolled out from x0 (no safety terms)."""
-        x0 = np.asarray(x0, dtype=float)
-        X = [x0]
+    def _rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """(N+1, 4) states of the control sequence U from x0 under the MPC's own model."""
+        X = [np.asarray(x0, dtype=float)]
         for k in range(self.N):
             X.append(np.array(self._F(X[-1], U[k])).reshape(-1))
+        return np.array(X)
+
+    def objective(self, x0, u_prev, x_goal, U: np.ndarray, x_ref=None, q_ref=None) -> float:
+        """The objective (mpc_re) of a control sequence U (N, 2) rolled out from x0 (no safety terms)."""
+        X = self._rollout(x0, U)
         pre, cfg = self.pre, self.cfg
         Qx, Qu, Qdu = (np.array(q) for q in (cfg.q_x, pre.q_u, pre.q_du))
         qr = np.zeros(NX) if q_ref is None else np.asarray(q_ref)

@@ -18,7 +18,7 @@ def goal_state(info: dict, ego: EgoConfig) -> np.ndarray:
 def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
     """Per-step columns: solve time/success/status, fallback, x_ref and the plan in the global frame."""
     out = {"solve_time_s": np.nan, "mpc_success": False, "mpc_status": "not solved", "mpc_iterations": 0,
-           "fallback": source != "mpc", "control_source": source, "nonfinite_action": nonfinite,
+           "fallback": source in ("shifted", "stop"), "control_source": source, "nonfinite_action": nonfinite,
            "x_ref": np.nan, "y_ref": np.nan, "psi_ref": np.nan, "v_ref": np.nan, "X_ref": np.nan, "Y_ref": np.nan,
            "plan_X": [], "plan_Y": []}
     if sol is None:
@@ -30,7 +30,7 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
         X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
         out.update(x_ref=sol.x_ref[0], y_ref=sol.x_ref[1], psi_ref=sol.x_ref[2], v_ref=sol.x_ref[3],
                    X_ref=float(X[0]), Y_ref=float(Y[0]))
-    if sol.success:
+    if sol.success or sol.usable:
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
     return out

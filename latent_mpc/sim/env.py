@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -69,6 +70,10 @@ class RingRoadEnv(gym.Env):
         routes = write_routes(Path(self._tmp.name) / "ring.rou.xml", self.road, cfg.ego, self.types, repeats,
                               lane_speed_mps=10.0, speed_scale=cfg.traffic.speed_scale)
         preflight(net, routes)
+        if cfg.sumo.fcd_output:  # the vehicle types sumo-gui needs to replay the fcd file
+            fcd_dir = Path(cfg.sumo.fcd_output).parent
+            fcd_dir.mkdir(parents=True, exist_ok=True)
+            shutil.copy(routes, fcd_dir / "replay_types.rou.xml")
         outer, inner = self.road.boundaries()
         self.lidar = Lidar(cfg.lidar, np.vstack([outer.segments(), inner.segments()]))
         self.sim = SumoSim(net, routes, cfg.sumo, cfg.step_s)

@@ -93,6 +93,7 @@ class SumoSim:
         self.net, self.routes, self.cfg, self.step_s = Path(net), Path(routes), cfg, step_s
         self.started = False
         self._healthy = True
+        self.resets = 0  # simulations started or reloaded so far
 
     def _args(self, seed: int) -> list[str]:
         args = ["-n", str(self.net), "-r", str(self.routes), "--step-length", f"{self.step_s}",
@@ -100,8 +101,8 @@ class SumoSim:
                 "--collision.action", self.cfg.collision_action, "--collision.check-junctions", "true",
                 "--collision.mingap-factor", "0", "--time-to-teleport", "-1", "--lanechange.duration", "2.0",
                 "--default.action-step-length", f"{self.step_s}"]
-        if self.cfg.fcd_output:
-            args += ["--fcd-output", self.cfg.fcd_output]
+        if self.cfg.fcd_output:  # '{reset}' in the name gives every episode its own file
+            args += ["--fcd-output", self.cfg.fcd_output.replace("{reset}", str(self.resets + 1))]
         return args + self.cfg.extra_args.split()
 
     def start(self, seed: int) -> None:
@@ -121,6 +122,7 @@ class SumoSim:
             self.started, SumoSim._live = False, None
             raise SumoError(f"starting SUMO with {self.net} / {self.routes} failed: {exc}") from exc
         self.started, self._healthy = True, True
+        self.resets += 1
         SumoSim._live = self
 
     def _close_quietly(self) -> None:

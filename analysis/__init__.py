@@ -1,0 +1,1 @@
+"""Analysis helpers for the notebooks in this folder (they read run directories only)."""

@@ -1,0 +1,89 @@
+"""The one place that reads run directories for the notebooks (no parsing code in notebooks).
+
+``pick(kind)`` chooses the run a notebook shows: the directory in ``$LATENT_MPC_<KIND>_RUN`` if set,
+else the newest ``runs/<kind>-*`` (what ``make notebooks`` uses), else the small example shipped in
+``analysis/example_runs/<kind>`` (what CI uses, forced with ``LATENT_MPC_EXAMPLES=1``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "analysis" / "example_runs"
+KINDS = ("train", "compare", "noise", "transfer")
+
+
+def pick(kind: str) -> Path:
+    """Run directory of ``kind`` (train | compare | noise | transfer) for a notebook to show."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}")
+    env = os.environ.get(f"LATENT_MPC_{kind.upper()}_RUN")
+    if env:
+        return Path(env)
+    if os.environ.get("LATENT_MPC_EXAMPLES") != "1":
+        marker = {"train": "metrics.csv", "compare": "table.csv", "noise": "table.csv", "transfer": "table.csv"}[kind]
+        real = sorted((p for p in (REPO / "runs").glob(f"{kind}-*") if (p / marker).exists()),
+                      key=lambda p: p.stat().st_mtime)
+        if real:
+            return real[-1]
+    return EXAMPLES / kind
+
+
+def config(run: Path) -> dict:
+    """The resolved configuration of a run."""
+    return json.loads((Path(run) / "config.json").read_text())
+
+
+def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per-episode metrics, periodic evaluations) of a training run, with rolling rates added."""
+    m = pd.read_csv(Path(run) / "metrics.csv")
+    for k in ("success", "collision", "timeout", "off_road"):
+        m[f"{k}_rate_rolling"] = m[k].astype(float).rolling(20, min_periods=1).mean()
+    ev_path = Path(run) / "evals.csv"
+    ev = pd.read_csv(ev_path) if ev_path.exists() else pd.DataFrame()
+    return m, ev
+
+
+def table(run: Path) -> pd.DataFrame:
+    """table.csv of a compare / noise / transfer run."""
+    return pd.read_csv(Path(run) / "table.csv")
+
+
+def episodes(run: Path) -> pd.DataFrame:
+    """episodes.csv (one row per trial)."""
+    return pd.read_csv(Path(run) / "episodes.csv")
+
+
+def steps(run: Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """Per-step log (steps.parquet) of a rollout or compare run."""
+    return pd.read_parquet(Path(run) / "steps.parquet", columns=columns)
+
+
+def solve_times(run: Path) -> pd.DataFrame:
+    """Long table (method, solve_time_s, mpc_success) of every MPC solve in a compare run."""
+    s = steps(run, ["method", "solve_time_s", "mpc_success"])
+    return s[np.isfinite(s.solve_time_s)].reset_index(drop=True)
+
+
+def references_vs_traffic(run: Path, method: str = "ours") -> pd.DataFrame:
+    """Per step of ``method``: the learned x_ref relative to the ego and the nearest car ahead (Fig. 5).
+
+    Columns: dx_ref, y_ref, y_ego, gap_ahead (nearest lidar reading within +-5 deg), situation
+    ('free' when gap_ahead > 30 m, 'following' otherwise), and the eight z components.
+    """
+    s = steps(run)
+    s = s[(s.method == method) & np.isfinite(s.x_ref)].copy()
+    lidar = [c for c in s.columns if c.startswith("lidar_")]
+    n = len(lidar)
+    centre = [f"lidar_{i}" for i in range(n) if abs(-90 + 180 * i / max(n - 1, 1)) <= 5]
+    s["gap_ahead"] = s[centre].min(axis=1)
+    s["dx_ref"] = s.x_ref - s.x
+    s["y_ego"] = s.y
+    s["situation"] = np.where(s.gap_ahead > 30.0, "free", "following")
+    return s[["episode", "t", "dx_ref", "y_ref", "y_ego", "psi_ref", "v_ref", "gap_ahead", "situation", "v"]]

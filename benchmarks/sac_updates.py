@@ -1,0 +1,123 @@
+"""SAC gradient updates/s: the TorchRL path (SACLoss + SoftUpdate + replay buffer, as trained) against
+a hand-written SAC update with the same networks, batch and optimisers, measured in one run.
+
+Run: ``.venv/bin/python benchmarks/sac_updates.py [--updates 300] [--repeats 3] [--threads 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from latent_mpc.config import MPCConfig, SACConfig
+from latent_mpc.learning.sac import SACAgent
+
+OBS, ACT = 77, 8
+
+
+def torchrl_agent(cfg: SACConfig) -> SACAgent:
+    low, high = (np.array(b) for b in MPCConfig().ranges.low_high())
+    agent = SACAgent(OBS, low, high, cfg, seed=0)
+    rng = np.random.default_rng(0)
+    n = 5000
+    agent.store(rng.normal(size=(n, OBS)), rng.uniform(low, high, size=(n, ACT)), rng.normal(size=n),
+                rng.normal(size=(n, OBS)), rng.random(n) < 0.02)
+    return agent
+
+
+class HandSAC:
+    """Minimal SAC update (twin Q, tanh-Gaussian, auto alpha) on preloaded tensors."""
+
+    def __init__(self, cfg: SACConfig):
+        h = cfg.hidden
+
+        def mlp(i, o):
+            return nn.Sequential(nn.Linear(i, h), nn.LeakyReLU(), nn.Linear(h, h), nn.LeakyReLU(), nn.Linear(h, o))
+
+        self.actor, self.q1, self.q2 = mlp(OBS, 2 * ACT), mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
+        self.t1, self.t2 = mlp(OBS + ACT, 1), mlp(OBS + ACT, 1)
+        self.t1.load_state_dict(self.q1.state_dict())
+        self.t2.load_state_dict(self.q2.state_dict())
+        self.log_alpha = torch.zeros(1, requires_grad=True)
+        self.oa = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.oq = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=cfg.lr)
+        self.oal = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.cfg = cfg
+        n = 5000
+        self.data = [torch.randn(n, OBS), torch.rand(n, ACT) * 2 - 1, torch.randn(n, 1), torch.randn(n, OBS),
+                     (torch.rand(n, 1) < 0.02).float()]
+
+    def sample_action(self, o):
+        mu, log_std = self.actor(o).chunk(2, -1)
+        std = log_std.clamp(-5, 2).exp()
+        u = mu + std * torch.randn_like(mu)
+        a = torch.tanh(u)
+        logp = (-0.5 * ((u - mu) / std) ** 2 - std.log() - 0.9189385).sum(-1, keepdim=True)
+        logp = logp - torch.log(1 - a.pow(2) + 1e-6).sum(-1, keepdim=True)
+        return a, logp
+
+    def update(self):
+        idx = torch.randint(0, self.data[0].shape[0], (self.cfg.batch_size,))
+        o, a, r, o2, d = (x[idx] for x in self.data)
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            a2, lp2 = self.sample_action(o2)
+            x2 = torch.cat([o2, a2], -1)
+            y = r + self.cfg.gamma * (1 - d) * (torch.min(self.t1(x2), self.t2(x2)) - alpha * lp2)
+        x = torch.cat([o, a], -1)
+        lq = ((self.q1(x) - y) ** 2).mean() + ((self.q2(x) - y) ** 2).mean()
+        self.oq.zero_grad()
+        lq.backward()
+        self.oq.step()
+        an, lp = self.sample_action(o)
+        xn = torch.cat([o, an], -1)
+        la = (alpha * lp - torch.min(self.q1(xn), self.q2(xn))).mean()
+        self.oa.zero_grad()
+        la.backward()
+        self.oa.step()
+        lal = -(self.log_alpha * (lp.detach() - ACT)).mean()
+        self.oal.zero_grad()
+        lal.backward()
+        self.oal.step()
+        with torch.no_grad():
+            for t, q in ((self.t1, self.q1), (self.t2, self.q2)):
+                for pt, pq in zip(t.parameters(), q.parameters()):
+                    pt.lerp_(pq, self.cfg.tau)
+
+
+def rate(fn, n: int) -> float:
+    t = time.perf_counter()
+    fn(n)
+    return n / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--updates", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    cfg = SACConfig()
+    agent, hand = torchrl_agent(cfg), HandSAC(cfg)
+    agent.update(20)
+    for _ in range(20):
+        hand.update()
+    ours, base = [], []
+    for _ in range(args.repeats):
+        ours.append(rate(agent.update, args.updates))
+        base.append(rate(lambda n: [hand.update() for _ in range(n)], args.updates))
+    o, b = np.array(ours), np.array(base)
+    print(f"SAC updates/s (batch {cfg.batch_size}, 2x{cfg.hidden} nets, {args.threads} threads), "
+          f"{args.repeats} x {args.updates} updates")
+    print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
+          f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |")
+    print(f"hand-written / TorchRL = {np.median(b) / np.median(o):.2f}x (target <= 1.5x)")
+
+
+if __name__ == "__main__":
+    main()
