@@ -70,6 +70,21 @@ def safety_loop(cls, solver: str, steps: int, rng: np.random.Generator) -> dict:
     return {"t": np.array(t), "it": np.array(it), "ok": np.array(ok), "rel": np.array([])}
 
 
+def wall_budget(budget_s: float, n: int, rng: np.random.Generator) -> str:
+    """How long cold solves really take under IPOPT's max_wall_time (checked between iterations only)."""
+    m = ReferenceMPC(MPCConfig(solver="fast", warm_start=False, max_wall_time_s=budget_s))
+    low, high = (np.array(b) for b in MPCConfig().ranges.low_high())
+    t, hit = [], 0
+    for _ in range(n):
+        s = m.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), np.array([GOAL_M, 0, 0, 10.0]),
+                    rng.uniform(low, high))
+        t.append(s.solve_time_s)
+        hit += "WallTime" in s.status
+    t = np.array(t) * 1e3
+    return (f"| {budget_s * 1e3:.0f} ms budget | {np.median(t):.1f} | {np.percentile(t, 95):.1f} | {t.max():.1f} | "
+            f"{hit}/{n} |")
+
+
 def row(name: str, r: dict, base_median: float | None) -> str:
     med, p95 = np.median(r["t"]) * 1e3, np.percentile(r["t"], 95) * 1e3
     rel = f"{r['rel'].max():.1e}" if len(r["rel"]) else "-"
@@ -101,6 +116,10 @@ def main() -> None:
         bp = float(np.median(rp["t"]) * 1e3)
         print(row(f"{cls.__name__}/paper", rp, None))
         print(row(f"{cls.__name__}/fast", rf, bp))
+    print("\nWall-time budget (cold solves of random z; IPOPT checks the clock between iterations):")
+    print("| budget | median ms | p95 ms | max ms | stopped by budget |\n|---|---|---|---|---|")
+    for b in (0.005, 0.02):
+        print(wall_budget(b, 30, rng))
 
 
 if __name__ == "__main__":

@@ -90,6 +90,12 @@ def _cmd_render(ns: argparse.Namespace) -> None:
     print(f"wrote {out}")
 
 
+def _cmd_ship(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.methods import ship_policy
+
+    print(f"wrote {ship_policy(ns.run_dir, ns.which)}")
+
+
 def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
@@ -150,6 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--every", type=int, default=2, help="animate every n-th step [-]")
     rd.add_argument("--window", type=float, default=60.0, help="camera window width [m]")
     rd.set_defaults(func=_cmd_render)
+
+    sh = sub.add_parser("ship", allow_abbrev=False, help="copy a training run's policy to policies/<method>.pt "
+                                                         "with its provenance (command, seed, config, revision)")
+    sh.add_argument("run_dir", help="a finished training run directory")
+    sh.add_argument("--which", choices=("policy", "best_policy"), default="policy",
+                    help="the final policy or the best periodic-evaluation policy")
+    sh.set_defaults(func=_cmd_ship)
     return p
 
 

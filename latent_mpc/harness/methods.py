@@ -104,6 +104,29 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     return path
 
 
+def ship_policy(run: str | Path, which: str = "policy") -> Path:
+    """Copy ``run/<which>.pt`` to ``policies/<method>.pt`` with a JSON of how it was made."""
+    import shutil
+
+    from latent_mpc.harness.rundir import REPO
+
+    run = Path(run)
+    src = run / f"{which}.pt"
+    blob = torch.load(src, weights_only=False)
+    dst = REPO / "policies" / f"{blob['method']}.pt"
+    dst.parent.mkdir(exist_ok=True)
+    shutil.copy(src, dst)
+    info = json.loads((run / "run.json").read_text())
+    evals = (run / "evals.csv").read_text() if (run / "evals.csv").exists() else ""
+    side = {"sha256": hashlib.sha256(dst.read_bytes()).hexdigest(), "method": blob["method"], "source_run": str(run),
+            "source_file": src.name, "command": info.get("command"), "seed": info.get("seed"),
+            "git_revision": info.get("git_revision"), "packages": info.get("packages"),
+            "training": json.loads(src.with_suffix(".json").read_text()),
+            "evals_csv": evals, "config": json.loads((run / "config.json").read_text())}
+    dst.with_suffix(".json").write_text(json.dumps(side, indent=2, default=str))
+    return dst
+
+
 def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config) -> SACAgent:
     """Load and check a policy file for ``method`` and observation size; PolicyError otherwise."""
     path = Path(path)
