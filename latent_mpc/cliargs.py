@@ -57,7 +57,7 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type) -> None:
         shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
         group.add_argument(_flag(path), dest="cfg:" + path, type=_parser_for(tp), default=None,
                            metavar=tp.__name__ if isinstance(tp, type) else "V,V,...",
-                           help=f"{f.metadata.get('help', '')} (default: {shown})")
+                           help=f"{f.metadata.get('help', '')} (default: {shown})".replace("%", "%%"))
 
 
 def config_from_args(cls: type, ns: argparse.Namespace, base: Any = None) -> Any:

@@ -27,3 +27,15 @@ def make_env():
     yield _make
     for env in envs:
         env.close()
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_simulation():
+    """Every test must close the SUMO it started (libsumo: one per process, or the next test fails)."""
+    yield
+    from latent_mpc.sim.sumo import SumoSim
+
+    live = SumoSim._live
+    if live is not None:
+        live.close()
+        pytest.fail("a test left a SUMO simulation open")

@@ -101,7 +101,8 @@ def test_collision_is_detected_by_own_box_overlap(make_env):
 
 
 def test_off_road_timeout_and_success(make_env):
-    env = make_env(EnvConfig(episode=EpisodeConfig(max_steps=40, goal_distance_m=12.0, start_lane=2)))
+    env = make_env(EnvConfig(episode=EpisodeConfig(max_steps=40, goal_distance_m=12.0, start_lane=2,
+                                                   offroad_end_m=0.5)))
     obs, info = env.reset(seed=1)
     for _ in range(40):
         obs, r, term, trunc, info = env.step(np.array([3.0, 0.75]))

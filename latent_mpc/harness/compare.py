@@ -102,9 +102,14 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
     progress = Progress(len(methods) * ev.trials, label)
     restarts = 0
     if ev.workers == 1:
-        for k, (m, seeds, first) in enumerate(jobs):
-            results[k] = run_trials(cfg, m, policies.get(m), seeds, first, ev.log_steps)
-            progress.update(len(seeds), steps=sum(r["steps"] for r in results[k][0]), note=m)
+        try:
+            for k, (m, seeds, first) in enumerate(jobs):
+                results[k] = run_trials(cfg, m, policies.get(m), seeds, first, ev.log_steps)
+                progress.update(len(seeds), steps=sum(r["steps"] for r in results[k][0]), note=m)
+        finally:  # this process's SUMO is free again for whoever runs next here
+            if "env" in _WORKER:
+                _WORKER.pop("env").close()
+                _WORKER.pop("key")
     else:
         pending = dict(enumerate(jobs))
         while pending:
