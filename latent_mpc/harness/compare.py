@@ -206,44 +206,40 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
     return run
 
 
-def noise_study(cfg: Config, levels: list[float], methods: list[str], policies: dict, out) -> Path:
-    """Table III: success of the learned methods under uniform observation noise."""
-    run = new_run_dir("noise", cfg.eval.seed, out)
-    write_run_info(run, cfg, cfg.eval.seed, {"kind": "noise", "levels": levels, "methods": methods})
+def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dict[str, object]]],
+           methods: list[str], policies: dict, out, extra: dict) -> tuple[Path, pd.DataFrame, list[dict]]:
+    """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
+    run = new_run_dir(kind, cfg.eval.seed, out)
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, **extra})
     all_rows, tables = [], []
-    for p in levels:
-        c = replace_path(cfg, "eval.noise_pct", float(p))
-        c = replace_path(c, "eval.log_steps", False)
-        rows, _, _, _ = evaluate_methods(c, methods, policies, f"noise {p:g}%")
+    for label, overrides in variants:
+        c = replace_path(cfg, "eval.log_steps", False)
+        for path, value in overrides.items():
+            c = replace_path(c, path, value)
+        rows, _, _, _ = evaluate_methods(c, methods, policies, f"{column} {label}")
         for r in rows:
-            r["noise_pct"] = p
+            r[column] = label
         all_rows += rows
         t = summarize(rows, cfg.eval.seed)
-        t.insert(1, "noise_pct", p)
+        t.insert(1, column, label)
         tables.append(t)
-    table = pd.concat(tables, ignore_index=True)
+    return run, pd.concat(tables, ignore_index=True), all_rows
+
+
+def noise_study(cfg: Config, levels: list[float], methods: list[str], policies: dict, out) -> Path:
+    """Table III: success of the learned methods under uniform observation noise."""
+    variants = [(p, {"eval.noise_pct": float(p)}) for p in levels]
+    run, table, rows = _study(cfg, "noise", "noise_pct", variants, methods, policies, out, {"levels": levels})
     base = table[table.noise_pct == levels[0]].set_index("method")["success_pct"]
     table["loss_pct_points"] = [base[m] - s for m, s in zip(table.method, table.success_pct)]
-    _write(run, all_rows, [], [], table, {})
+    _write(run, rows, [], [], table, {})
     return run
 
 
 def transfer_study(cfg: Config, methods: list[str], policies: dict, out) -> Path:
     """Robustness to another vehicle (TRANSFER_EGO) without retraining, next to the trained vehicle."""
-    run = new_run_dir("transfer", cfg.eval.seed, out)
-    write_run_info(run, cfg, cfg.eval.seed, {"kind": "transfer", "transfer_ego": TRANSFER_EGO})
-    all_rows, tables = [], []
-    for name, ego in (("trained", {}), ("transfer", TRANSFER_EGO)):
-        c = replace_path(cfg, "eval.log_steps", False)
-        for k, v in ego.items():
-            c = replace_path(c, f"env.ego.{k}", v)
-        rows, _, _, _ = evaluate_methods(c, methods, policies, f"vehicle {name}")
-        for r in rows:
-            r["vehicle"] = name
-        all_rows += rows
-        t = summarize(rows, cfg.eval.seed)
-        t.insert(1, "vehicle", name)
-        tables.append(t)
-    table = pd.concat(tables, ignore_index=True)
-    _write(run, all_rows, [], [], table, {})
+    variants = [("trained", {}), ("transfer", {f"env.ego.{k}": v for k, v in TRANSFER_EGO.items()})]
+    run, table, rows = _study(cfg, "transfer", "vehicle", variants, methods, policies, out,
+                              {"transfer_ego": TRANSFER_EGO})
+    _write(run, rows, [], [], table, {})
     return run
