@@ -104,3 +104,17 @@ def test_ours_trains_through_the_mpc(tmp_path):
     assert m.solve_time_mean_s.notna().all() and (m.updates.iloc[-1] > 0)
     blob = torch.load(run / "policy.pt", weights_only=False)
     assert blob["method"] == "ours" and len(blob["action_low"]) == 8
+
+
+def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, capsys):
+    from latent_mpc.harness import train as T
+
+    monkeypatch.setenv(T.FAULT_STEP_ENV, "25")
+    monkeypatch.setenv(T.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    run = train(tiny(**{"train.workers": 2, "train.total_steps": 240}), tmp_path / "par")
+    assert (tmp_path / "killed").exists()
+    assert "worker died" in capsys.readouterr().out
+    assert (run / "policy.pt").exists()
+    import pandas as pd
+
+    assert pd.read_csv(run / "metrics.csv").step.iloc[-1] >= 100  # episodes finished after the restart

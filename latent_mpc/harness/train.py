@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -179,9 +180,29 @@ class _Collector:
             self.vec = None
 
 
+#: Fault injection (tests): a collection worker exits after this many steps, once (marker file).
+FAULT_STEP_ENV, FAULT_MARKER_ENV = "LATENT_MPC_FAULT_KILL_STEP", "LATENT_MPC_FAULT_MARKER"
+
+
+class _DieOnce(gym.Wrapper):
+    def __init__(self, env: gym.Env, after: int, marker: Path):
+        super().__init__(env)
+        self.left, self.marker = after, marker
+
+    def step(self, action):
+        self.left -= 1
+        if self.left <= 0 and not self.marker.exists():
+            self.marker.write_text("killed")
+            os._exit(3)
+        return self.env.step(action)
+
+
 def _make_method_env(cfg: Config):
     """A picklable factory: the method's env in whichever process calls it."""
-    return method_env(cfg.train.method, RingRoadEnv(cfg.env), cfg.mpc)
+    env = method_env(cfg.train.method, RingRoadEnv(cfg.env), cfg.mpc)
+    if os.environ.get(FAULT_STEP_ENV) and os.environ.get(FAULT_MARKER_ENV):
+        env = _DieOnce(env, int(os.environ[FAULT_STEP_ENV]), Path(os.environ[FAULT_MARKER_ENV]))
+    return env
 
 
 class _EnvFactory:
