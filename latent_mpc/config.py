@@ -342,7 +342,8 @@ class SACConfig:
     update_every: int = F(50, "env steps between update rounds [steps]")
     updates_per_round: int = F(50, "gradient steps per update round [-]")
     reward_clip: float = F(-5.0, "rewards below this are clipped to it for the learner (Sec. IV-D) [-]")
-    terminal_reasons: str = F("collision", "episode ends that zero the bootstrap (comma list); others bootstrap")
+    terminal_reasons: str = F("collision,off_road,ego_lost", "episode ends that zero the bootstrap (comma list); "
+                              "time-out and success bootstrap (see README: Learning)")
 
     def __post_init__(self) -> None:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",

@@ -145,13 +145,20 @@ def box_corners(boxes: np.ndarray) -> np.ndarray:
 def boxes_overlap(box: np.ndarray, others: np.ndarray, others_corners: np.ndarray | None = None) -> np.ndarray:
     """Separating-axis test of one box against each of K boxes: (K,) bool, True where they overlap.
 
+    Boxes farther apart than the sum of their circumradii cannot overlap and skip the test.
     ``others_corners`` may pass ``box_corners(others)`` when the caller has it already.
     """
     others = np.atleast_2d(others)
+    out = np.zeros(len(others), dtype=bool)
     if len(others) == 0:
-        return np.zeros(0, dtype=bool)
+        return out
+    reach = 0.5 * (np.hypot(box[3], box[4]) + np.hypot(others[:, 3], others[:, 4]))
+    near = np.hypot(others[:, 0] - box[0], others[:, 1] - box[1]) <= reach
+    if not near.any():
+        return out
+    others = others[near]
     a = box_corners(box)[0]  # (4, 2)
-    b = box_corners(others) if others_corners is None else others_corners  # (K, 4, 2)
+    b = box_corners(others) if others_corners is None else others_corners[near]  # (K, 4, 2)
     ya, yb = box[2], others[:, 2]
     axes = np.concatenate([  # (K, 4, 2): both boxes' edge normals
         np.broadcast_to(np.array([[np.cos(ya), np.sin(ya)], [-np.sin(ya), np.cos(ya)]]), (len(others), 2, 2)),
@@ -160,7 +167,8 @@ def boxes_overlap(box: np.ndarray, others: np.ndarray, others_corners: np.ndarra
     pa = np.einsum("ci,kai->kac", a, axes)  # (K, 4 axes, 4 corners)
     pb = np.einsum("kci,kai->kac", b, axes)
     separated = (pa.max(2) < pb.min(2)) | (pb.max(2) < pa.min(2))
-    return ~separated.any(axis=1)
+    out[near] = ~separated.any(axis=1)
+    return out
 
 
 def footprint_lateral_extent(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
