@@ -50,6 +50,7 @@ benchmark: setup
 	$(BIN)/python benchmarks/env_steps.py
 	$(BIN)/python benchmarks/mpc_solvers.py
 	$(BIN)/python benchmarks/sac_updates.py
+	$(BIN)/python benchmarks/collection.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
