@@ -107,8 +107,8 @@ def draw_frame(ax, log: EpisodeLog, row: pd.Series, window_m: float = 60.0, lida
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.text(0.01, 0.98, f"t = {row.t:5.1f} s   v = {row.v:4.1f} m/s   r = {row.reward:+.2f}",
-            transform=ax.transAxes, va="top", fontsize=8, family="monospace",
+    ax.text(0.01, 0.98, f"t={row.t:.1f} s  v={row.v:.1f} m/s  r={row.reward:+.2f}",
+            transform=ax.transAxes, va="top", fontsize=7, family="monospace",
             bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
     if inset:
         ins = ax.inset_axes([0.74, 0.02, 0.25, 0.25])
