@@ -192,6 +192,8 @@ class RewardConfig:
 
     collision: float = F(-100.0, "r_coll, once on collision [-]")
     timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
+    offroad_end: float = F(-100.0, "added to r_road once when the episode ends off the road (off_road or ego_lost); "
+                                   "the paper's car could keep driving off-road, ours cannot [-]")
     steer_weight: float = F(1.0, "r_steer = -weight * |delta| each step [1/rad]")
     road_weight: float = F(1.0, "r_road = -weight * |y - y_bound| while the footprint is off the road [1/m]")
     speed_bonus: bool = F(True, "r_speed: add the episode's mean speed on reaching the goal")

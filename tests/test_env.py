@@ -108,7 +108,7 @@ def test_off_road_timeout_and_success(make_env):
         obs, r, term, trunc, info = env.step(np.array([3.0, 0.75]))
         if term or trunc:
             break
-    assert info["reason"] == "off_road" and term and info["reward_terms"]["road"] < 0
+    assert info["reason"] == "off_road" and term and info["reward_terms"]["road"] <= -100.0  # + the end penalty
     obs, info = env.reset(seed=1)
     for _ in range(40):
         obs, r, term, trunc, info = env.step(np.array([0.0, 0.0]))

@@ -163,6 +163,8 @@ class RingRoadEnv(gym.Env):
         reason = info["reason"]
         if reason == "collision":
             terms["coll"] = self.cfg.reward.collision
+        if reason in ("off_road", "ego_lost"):
+            terms["road"] += self.cfg.reward.offroad_end
         if reason == "success" and self.cfg.reward.speed_bonus:
             terms["speed"] = info["mean_speed_mps"]
         if reason == "running" and self.steps >= self.cfg.episode.max_steps:
