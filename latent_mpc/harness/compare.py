@@ -178,14 +178,15 @@ def _write(run: Path, rows, steps, veh, table: pd.DataFrame, extra: dict) -> Non
 
 def format_table(table: pd.DataFrame) -> str:
     """Markdown version of Table I."""
-    lines = ["| method | oracle | pred. | succ. % [95% CI] | coll. % | time-out % | off-road % | speed m/s | "
+    lines = ["| method | oracle | pred. | succ. % [95% CI] | coll. % | time-out % | off-road % (+ lost) | speed m/s | "
              "solve mean / median / p95 s |", "|---|---|---|---|---|---|---|---|---|"]
     for _, r in table.iterrows():
         solve = ("-" if np.isnan(r.solve_time_mean_s) else
                  f"{r.solve_time_mean_s:.4f} / {r.solve_time_median_s:.4f} / {r.solve_time_p95_s:.4f}")
         lines.append(f"| {r.method} | {'yes' if r.uses_oracle else '-'} | {'yes' if r.uses_prediction else '-'} | "
                      f"{r.success_pct:.0f} [{r.success_ci_low_pct:.0f}, {r.success_ci_high_pct:.0f}] | "
-                     f"{r.collision_pct:.0f} | {r.timeout_pct:.0f} | {r.off_road_pct:.0f} | {r.mean_speed_mps:.2f} | "
+                     f"{r.collision_pct:.0f} | {r.timeout_pct:.0f} | {r.off_road_pct:.0f} (+{r.ego_lost_pct:.0f}) | "
+                     f"{r.mean_speed_mps:.2f} | "
                      f"{solve} |")
     return "\n".join(lines)
 
