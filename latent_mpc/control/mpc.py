@@ -18,7 +18,6 @@ Imports numpy and casadi only.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -421,8 +420,3 @@ def _parse_options(text: str) -> dict:
         except ValueError:
             out["ipopt." + key.strip()] = val.strip()
     return out
-
-
-def with_solver(cfg: MPCConfig, solver: str) -> MPCConfig:
-    """``cfg`` with another solver preset."""
-    return dataclasses.replace(cfg, solver=solver)

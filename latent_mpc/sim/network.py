@@ -6,7 +6,6 @@ on a truncated net and takes the Python process with it.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
 import shutil
@@ -198,8 +197,3 @@ def load_road(net: Path) -> Road:
     starts = tuple(float(v) for v in np.r_[0.0, np.cumsum(np.add(lens, gaps))[:-1]])
     lane_lengths = tuple(tuple(float(ln.getLength()) for ln in e.getLanes()) for e in order)
     return Road(Path(net), tuple(e.getID() for e in order), starts, tuple(lens), lanes, width, line, lane_lengths)
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of a file (used to record which net a run used)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
