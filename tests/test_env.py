@@ -1,6 +1,5 @@
 """Environment contract on the real SUMO: check_env, seeding, terminations, collisions, bad input."""
 
-import dataclasses
 
 import gymnasium as gym
 import libsumo
@@ -9,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from latent_mpc.config import EnvConfig, EpisodeConfig, RoadConfig, TrafficConfig
-from latent_mpc.sim import ENV_ID, ORACLE_COLUMNS, REWARD_TERMS, RingRoadEnv, SumoError
+from latent_mpc.sim import ENV_ID, ORACLE_COLUMNS, REWARD_TERMS, SumoError
 from latent_mpc.sim.controllers import KeepLane
 
 

@@ -1,6 +1,5 @@
 """Ring building with netconvert and validation of malformed nets (without crashing the process)."""
 
-from pathlib import Path
 
 import pytest
 
