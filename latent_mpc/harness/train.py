@@ -71,6 +71,20 @@ def evaluate(env: gym.Env, agent: SACAgent, seeds: list[int]) -> dict:
             "mean_speed_mps": rate("mean_speed_mps"), "mean_return": rate("return")}
 
 
+def _new_stats(seed: int = -1) -> dict:
+    """Running totals of one episode in collection (seed -1: chosen by a worker's own RNG)."""
+    return {"return": 0.0, "steps": 0, "fallbacks": 0, "seed": seed, "solve": []}
+
+
+def _account(st: dict, reward: float, fallback: bool, solve_time_s: float) -> None:
+    """Add one step to an episode's running totals."""
+    st["return"] += reward
+    st["steps"] += 1
+    st["fallbacks"] += int(fallback)
+    if np.isfinite(solve_time_s):
+        st["solve"].append(float(solve_time_s))
+
+
 class _Collector:
     """Steps one env (in this process) or ``workers`` envs (each in its own process) with one policy.
 
@@ -93,13 +107,12 @@ class _Collector:
         self.vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
         seeds = [episode_seed(self.seed, 10_000_000 * (self.restarts + 1) + i) for i in range(self.workers)]
         self.obs, _ = self.vec.reset(seed=seeds)
-        self._stats = [{"return": 0.0, "steps": 0, "fallbacks": 0} for _ in range(self.workers)]
+        self._stats = [_new_stats() for _ in range(self.workers)]
 
-    def reset_single(self):
+    def reset_single(self) -> None:
         s = episode_seed(self.seed, self.episode)
-        self.obs, self.info = self.env.reset(seed=s)
-        self._stats = [{"return": 0.0, "steps": 0, "fallbacks": 0, "seed": s, "solve": []}]
-        return self.obs
+        self.obs, _ = self.env.reset(seed=s)
+        self._stats = [_new_stats(s)]
 
     def step(self, actions: np.ndarray):
         """One step of every env: (obs, actions, rewards, next_obs, terminal, finished episode rows)."""
@@ -107,12 +120,8 @@ class _Collector:
             obs = self.obs
             nxt, r, term, trunc, info = self.env.step(actions[0])
             st = self._stats[0]
-            st["return"] += r
-            st["steps"] += 1
             mlog = info.get("mpc_log", {})
-            st["fallbacks"] += int(mlog.get("fallback", False))
-            if np.isfinite(mlog.get("solve_time_s", np.nan)):
-                st["solve"].append(mlog["solve_time_s"])
+            _account(st, r, mlog.get("fallback", False), mlog.get("solve_time_s", np.nan))
             terminal = np.array([info["reason"] in self._terminal])
             done_rows = []
             if term or trunc:
@@ -142,20 +151,16 @@ class _Collector:
         for i in range(self.workers):
             src = info["final_info"] if done[i] else info  # vector infos are dicts of per-env arrays
             st = self._stats[i]
-            st["return"] += float(r[i])
-            st["steps"] += 1
             mlog = src.get("mpc_log", {})
-            if "fallback" in mlog:
-                st["fallbacks"] += int(mlog["fallback"][i])
-            if "solve_time_s" in mlog and np.isfinite(mlog["solve_time_s"][i]):
-                st.setdefault("solve", []).append(float(mlog["solve_time_s"][i]))
+            _account(st, float(r[i]), mlog["fallback"][i] if "fallback" in mlog else False,
+                     float(mlog["solve_time_s"][i]) if "solve_time_s" in mlog else np.nan)
             if done[i]:
                 fin = {"reason": str(src["reason"][i]), "mean_speed_mps": float(src["mean_speed_mps"][i])}
                 next_obs[i] = info["final_obs"][i]
                 terminal[i] = fin["reason"] in self._terminal
                 rows.append(self._row(fin, st))
                 self.episode += 1
-                self._stats[i] = {"return": 0.0, "steps": 0, "fallbacks": 0}
+                self._stats[i] = _new_stats()
         self.obs = nxt
         return obs, actions, r, next_obs, terminal, rows
 
@@ -165,11 +170,11 @@ class _Collector:
 
     def _row(self, info: dict, st: dict) -> dict:
         reason = info["reason"]
-        return {"episode": self.episode, "seed": st.get("seed", -1), "return": st["return"], "reason": reason,
+        return {"episode": self.episode, "seed": st["seed"], "return": st["return"], "reason": reason,
                 "success": reason == "success", "collision": reason == "collision", "timeout": reason == "timeout",
                 "off_road": reason == "off_road", "steps": st["steps"], "mean_speed_mps": info["mean_speed_mps"],
                 "fallbacks": st["fallbacks"],
-                "solve_time_mean_s": float(np.mean(st["solve"])) if st.get("solve") else np.nan}
+                "solve_time_mean_s": float(np.mean(st["solve"])) if st["solve"] else np.nan}
 
     def close(self) -> None:
         if self.vec is not None:
