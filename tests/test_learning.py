@@ -3,13 +3,14 @@
 import json
 import shutil
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from latent_mpc.cli import main
 from latent_mpc.config import Config, replace_path
-from latent_mpc.harness.methods import PolicyError, load_policy
+from latent_mpc.harness.methods import PolicyError, load_policy, with_policy_ranges
 from latent_mpc.harness.train import train
 from latent_mpc.learning import checkpoint
 
@@ -96,14 +97,21 @@ def test_policy_file_checks(vanilla_run, tmp_path):
         load_policy(bad, "vanilla-rl", 77, cfg)
 
 
-def test_ours_trains_through_the_mpc(tmp_path):
-    run = train(tiny("ours", **{"train.total_steps": 70, "sac.init_random_steps": 40}), tmp_path / "ours")
+def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_path):
+    narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5)}
+    run = train(tiny("ours", **{"train.total_steps": 70, "sac.init_random_steps": 40, **narrow}), tmp_path / "ours")
     import pandas as pd
 
     m = pd.read_csv(run / "metrics.csv")
     assert m.solve_time_mean_s.notna().all() and (m.updates.iloc[-1] > 0)
     blob = torch.load(run / "policy.pt", weights_only=False)
     assert blob["method"] == "ours" and len(blob["action_low"]) == 8
+    cfg = with_policy_ranges(Config(), run / "policy.pt")
+    assert cfg.mpc.ranges.y_ref_m == (-4.0, 4.0) and cfg.mpc.ranges.psi_ref_rad == (-0.5, 0.5)
+    assert cfg.mpc.ranges.x_ref_m == Config().mpc.ranges.x_ref_m
+    paper_box = gym.spaces.Box(*(np.array(b, dtype=np.float32) for b in Config().mpc.ranges.low_high()))
+    with pytest.raises(PolicyError, match="other mpc.ranges"):
+        load_policy(run / "policy.pt", "ours", 77, Config(), paper_box)
 
 
 def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, capsys):

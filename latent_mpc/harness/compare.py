@@ -21,7 +21,8 @@ import pandas as pd
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
 from latent_mpc.harness.episodes import run_episode
 from latent_mpc.harness.logs import EpisodeLogger
-from latent_mpc.harness.methods import USES_ORACLE, ObservationNoise, controller, load_policy, method_env
+from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
+                                        with_policy_ranges)
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
 from latent_mpc.harness.stats import wilson
@@ -71,7 +72,8 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
         env = ObservationNoise(env, cfg.eval.noise_pct)
     agent = None
     if method in TRAINABLE:
-        agent = load_policy(policy or default_policy(method), method, env.observation_space.shape[0], cfg)
+        agent = load_policy(policy or default_policy(method), method, env.observation_space.shape[0], cfg,
+                            env.action_space)
     ctl = controller(method, env, cfg, agent)
     logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
     rows = []
@@ -191,11 +193,17 @@ def format_table(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def _resolve_policy_ranges(cfg: Config, methods: list[str], policies: dict[str, str | None]) -> Config:
+    """Ours is evaluated in the z ranges its policy was trained in (recorded in the run's config)."""
+    return with_policy_ranges(cfg, policies.get("ours") or default_policy("ours")) if "ours" in methods else cfg
+
+
 def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], out: str | Path | None) -> Path:
     """The comparison of Table I; writes table.csv, table.md, episodes.csv and the step logs."""
     for m in methods:
         if m not in METHODS:
             raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
+    cfg = _resolve_policy_ranges(cfg, methods, policies)
     run = new_run_dir("compare", cfg.eval.seed, out)
     write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods,
                                              "policies": {m: str(policies.get(m) or default_policy(m))
@@ -210,6 +218,7 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
 def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dict[str, object]]],
            methods: list[str], policies: dict, out, extra: dict) -> tuple[Path, pd.DataFrame, list[dict]]:
     """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
+    cfg = _resolve_policy_ranges(cfg, methods, policies)
     run = new_run_dir(kind, cfg.eval.seed, out)
     write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, **extra})
     all_rows, tables = [], []

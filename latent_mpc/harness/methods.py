@@ -20,7 +20,7 @@ import torch
 
 from baselines.oracle_mpc import hard_mpc, soft_mpc
 from baselines.vanilla_rl import ControlGuard
-from latent_mpc.config import METHODS, Config, MPCConfig
+from latent_mpc.config import METHODS, Config, DecisionRanges, MPCConfig, replace_path
 from latent_mpc.harness.latent_env import LatentMPCEnv
 from latent_mpc.learning.sac import SACAgent
 from latent_mpc.sim import RingRoadEnv
@@ -127,9 +127,8 @@ def ship_policy(run: str | Path, which: str = "policy") -> Path:
     return dst
 
 
-def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config) -> SACAgent:
-    """Load and check a policy file for ``method`` and observation size; PolicyError otherwise."""
-    path = Path(path)
+def _read_policy(path: Path, method: str) -> dict:
+    """The checked blob of a policy file (exists, sha256 matches its sidecar, right format)."""
     if not path.exists():
         raise PolicyError(f"policy file {path} does not exist (train one with 'make train METHOD={method}')")
     side = path.with_suffix(".json")
@@ -143,11 +142,41 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config) -> SAC
         raise PolicyError(f"policy file {path} is not readable: {exc}") from exc
     if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
         raise PolicyError(f"{path} is not a {POLICY_FORMAT} file")
+    return blob
+
+
+def with_policy_ranges(cfg: Config, path: str | Path) -> Config:
+    """``cfg`` with ours' z ranges set to the action box the policy at ``path`` was trained in.
+
+    The decision ranges are part of a learned policy's interface (its tanh squashes onto them), so
+    evaluating it under other ranges would change what its outputs mean.
+    """
+    blob = _read_policy(Path(path), "ours")
+    if blob["method"] != "ours":
+        raise PolicyError(f"{path} was trained for method '{blob['method']}', not 'ours'")
+    lo, hi = blob["action_low"], blob["action_high"]
+    pairs = [(lo[i], hi[i]) for i in range(8)]
+    if any(p != pairs[4] for p in pairs[5:]):
+        raise PolicyError(f"{path}: the four Q_ref ranges differ ({pairs[4:]}); DecisionRanges has one q_ref range")
+    ranges = DecisionRanges(x_ref_m=pairs[0], y_ref_m=pairs[1], psi_ref_rad=pairs[2], v_ref_mps=pairs[3],
+                            q_ref=pairs[4])
+    return replace_path(cfg, "mpc.ranges", ranges)
+
+
+def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
+                action_space: gym.spaces.Box | None = None) -> SACAgent:
+    """Load and check a policy file for ``method``, observation size and (given) action box; PolicyError otherwise."""
+    path = Path(path)
+    blob = _read_policy(path, method)
     if blob["method"] != method:
         raise PolicyError(f"{path} was trained for method '{blob['method']}', not '{method}'")
     if blob["obs_dim"] != obs_dim:
         raise PolicyError(f"{path} expects observations of size {blob['obs_dim']}, the environment gives {obs_dim} "
                           "(different lidar.beams?)")
+    if action_space is not None and not (np.allclose(blob["action_low"], action_space.low)
+                                         and np.allclose(blob["action_high"], action_space.high)):
+        raise PolicyError(f"{path} acts in the box {blob['action_low']}..{blob['action_high']}, the environment's is "
+                          f"{action_space.low.tolist()}..{action_space.high.tolist()} (other mpc.ranges?)")
     import dataclasses
 
     sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"])
