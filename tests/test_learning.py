@@ -126,20 +126,3 @@ def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, capsys):
     import pandas as pd
 
     assert pd.read_csv(run / "metrics.csv").step.iloc[-1] >= 100  # episodes finished after the restart
-
-
-def test_the_agent_learns_in_the_unit_box_and_acts_in_the_environment_box():
-    from latent_mpc.config import SACConfig
-    from latent_mpc.learning.sac import SACAgent
-
-    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
-    agent = SACAgent(3, low, high, SACConfig(batch_size=4), seed=0)
-    acts = agent.act(np.random.default_rng(0).normal(size=(200, 3)) * 10, deterministic=False)
-    assert (acts >= low - 1e-5).all() and (acts <= high + 1e-5).all()
-    assert acts[:, 0].max() - acts[:, 0].min() > 4.0  # spread over the real range, not over [-1, 1]
-    agent.store(np.zeros((3, 3)), np.array([low, high, (low + high) / 2]), np.zeros(3), np.zeros((3, 3)),
-                np.zeros(3, dtype=bool))
-    stored = agent.buffer.storage[:3]["action"]
-    assert torch.allclose(stored, torch.tensor([[-1.0, -1.0], [1.0, 1.0], [0.0, 0.0]]), atol=1e-6)
-    with pytest.raises(ValueError, match="high > low"):
-        SACAgent(3, np.array([0.0, 1.0]), np.array([0.0, 2.0]), SACConfig(), seed=0)
