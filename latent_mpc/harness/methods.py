@@ -26,7 +26,7 @@ from latent_mpc.learning.sac import SACAgent
 from latent_mpc.sim import RingRoadEnv
 
 USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
-POLICY_FORMAT = "latent-mpc-policy/2"  # /2: actor in the unit box
+POLICY_FORMAT = "latent-mpc-policy/1"
 
 
 class PolicyError(RuntimeError):

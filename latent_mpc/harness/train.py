@@ -25,7 +25,7 @@ import torch
 
 from latent_mpc.config import Config, replace_path
 from latent_mpc.harness.episodes import run_episode
-from latent_mpc.harness.methods import POLICY_FORMAT, PolicyController, method_env, save_policy
+from latent_mpc.harness.methods import PolicyController, method_env, save_policy
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
 from latent_mpc.learning import checkpoint
@@ -249,9 +249,6 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
     step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
     if resume:
         parts, meta = checkpoint.load(ck)
-        if meta.get("policy_format") != POLICY_FORMAT:
-            raise checkpoint.CheckpointError(f"{ck} was written for {meta.get('policy_format', 'latent-mpc-policy/1')}"
-                                             f", this version trains {POLICY_FORMAT}: start a new run")
         agent.load_state(parts)
         rng.bit_generator.state = parts["rng"]["numpy"]
         torch.set_rng_state(parts["rng"]["torch"])
@@ -343,7 +340,7 @@ def _checkpoint(run, agent, rng, step, episode, wall, next_eval, next_ckpt, best
     parts = agent.state()
     parts["rng"] = {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}
     meta = {"step": step, "episode": episode, "wall_s": wall, "next_eval": next_eval, "next_ckpt": next_ckpt,
-            "best_success": best, "updates": agent.updates, "policy_format": POLICY_FORMAT}
+            "best_success": best, "updates": agent.updates}
     checkpoint.save(run / "checkpoints", step, parts, meta, keep)
 
 

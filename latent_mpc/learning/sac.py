@@ -3,13 +3,6 @@ a FIFO replay buffer, and a running z-score observation normaliser (a TorchRL Ob
 
 Observations are stored raw and normalised with the current statistics when used, so the buffer
 never mixes two normalisations. Only the learner sees clipped rewards and collision-only terminals.
-
-The actor, the critics and the replay buffer work in the unit box [-1, 1]^d; :meth:`SACAgent.act`
-maps to the environment's box and :meth:`SACAgent.store` back (as stable-baselines3, the paper's
-code base, does). In the environment's box the entropy of a tanh-Gaussian carries log(half-width)
-per dimension, so the automatic target -d would mean a far narrower policy for ours' wide z ranges
-(Q_ref up to 50) than for Vanilla-RL's controls, and the critics would see inputs of very different
-scales.
 """
 
 from __future__ import annotations
@@ -73,16 +66,13 @@ class SACAgent:
         self.cfg, self.obs_dim = cfg, obs_dim
         self.low = torch.as_tensor(action_low, dtype=torch.float32)
         self.high = torch.as_tensor(action_high, dtype=torch.float32)
-        if not bool((self.high > self.low).all()):
-            raise ValueError(f"every action dimension needs high > low, got {action_low} .. {action_high}")
         act_dim = len(self.low)
-        unit = torch.ones(act_dim)
-        self.action_spec = Bounded(low=-unit, high=unit, shape=(act_dim,))
+        self.action_spec = Bounded(low=self.low, high=self.high, shape=(act_dim,))
         actor_net = nn.Sequential(_mlp(obs_dim, 2 * act_dim, cfg), NormalParamExtractor())
         actor_mod = TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"])
         self.actor = ProbabilisticActor(actor_mod, in_keys=["loc", "scale"], spec=self.action_spec,
                                         distribution_class=TanhNormal,
-                                        distribution_kwargs={"low": -unit, "high": unit},
+                                        distribution_kwargs={"low": self.low, "high": self.high},
                                         return_log_prob=False, default_interaction_type=ExplorationType.RANDOM)
         q_net = _mlp(obs_dim + act_dim, 1, cfg)
         self.qvalue = ValueOperator(q_net, in_keys=["observation", "action"])
@@ -107,12 +97,7 @@ class SACAgent:
         td = TensorDict({"observation": self.norm.normalize(o)}, batch_size=o.shape[:-1])
         kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
         with set_exploration_type(kind):
-            unit = self.actor(td)["action"]
-        return (self.low + (unit + 1.0) * 0.5 * (self.high - self.low)).numpy()
-
-    def to_unit(self, action: torch.Tensor) -> torch.Tensor:
-        """Environment actions -> the learner's unit box (clamped: a clipped action is stored as the clip)."""
-        return (2.0 * (action - self.low) / (self.high - self.low) - 1.0).clamp(-1.0, 1.0)
+            return self.actor(td)["action"].numpy()
 
     # ------------------------------------------------------------------------------ learning
 
@@ -124,7 +109,7 @@ class SACAgent:
         term = torch.as_tensor(np.asarray(terminal), dtype=torch.bool).reshape(n, 1)
         td = TensorDict({
             "observation": obs_t,
-            "action": self.to_unit(torch.as_tensor(np.asarray(action), dtype=torch.float32).reshape(n, -1)),
+            "action": torch.as_tensor(np.asarray(action), dtype=torch.float32).reshape(n, -1),
             "next": {"observation": torch.as_tensor(np.asarray(next_obs), dtype=torch.float32).reshape(n, -1),
                      "reward": r, "done": term, "terminated": term},
         }, batch_size=[n])
