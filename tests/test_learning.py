@@ -126,3 +126,23 @@ def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, capsys):
     import pandas as pd
 
     assert pd.read_csv(run / "metrics.csv").step.iloc[-1] >= 100  # episodes finished after the restart
+
+
+@pytest.mark.parametrize("method", ["ours", "vanilla-rl"])
+def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
+    from latent_mpc.harness.compare import default_policy
+    from latent_mpc.harness.methods import method_env
+    from latent_mpc.sim import RingRoadEnv
+
+    path = default_policy(method)
+    cfg = with_policy_ranges(Config(), path) if method == "ours" else Config()
+    env = method_env(method, RingRoadEnv(cfg.env), cfg.mpc)
+    try:
+        agent = load_policy(path, method, env.observation_space.shape[0], cfg, env.action_space)
+        obs, _ = env.reset(seed=0)
+        act = agent.act(obs, True)
+        assert env.action_space.contains(act.astype(np.float32))
+        side = json.loads(path.with_suffix(".json").read_text())
+        assert side["method"] == method and side["command"] and side["git_revision"]
+    finally:
+        env.close()
