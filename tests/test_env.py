@@ -1,6 +1,5 @@
 """Environment contract on the real SUMO: check_env, seeding, terminations, collisions, bad input."""
 
-
 import gymnasium as gym
 import libsumo
 import numpy as np

@@ -1,6 +1,5 @@
 """Ring building with netconvert and validation of malformed nets (without crashing the process)."""
 
-
 import pytest
 
 from latent_mpc.config import EnvConfig, RoadConfig

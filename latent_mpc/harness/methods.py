@@ -128,7 +128,7 @@ def ship_policy(run: str | Path, which: str = "policy") -> Path:
 
 
 def _read_policy(path: Path, method: str) -> dict:
-    """The checked blob of a policy file (exists, sha256 matches its sidecar, right format)."""
+    """The checked blob of a policy file (exists, sha256 matches its sidecar, right format and method)."""
     if not path.exists():
         raise PolicyError(f"policy file {path} does not exist (train one with 'make train METHOD={method}')")
     side = path.with_suffix(".json")
@@ -142,6 +142,8 @@ def _read_policy(path: Path, method: str) -> dict:
         raise PolicyError(f"policy file {path} is not readable: {exc}") from exc
     if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
         raise PolicyError(f"{path} is not a {POLICY_FORMAT} file")
+    if blob["method"] != method:
+        raise PolicyError(f"{path} was trained for method '{blob['method']}', not '{method}'")
     return blob
 
 
@@ -152,8 +154,6 @@ def with_policy_ranges(cfg: Config, path: str | Path) -> Config:
     evaluating it under other ranges would change what its outputs mean.
     """
     blob = _read_policy(Path(path), "ours")
-    if blob["method"] != "ours":
-        raise PolicyError(f"{path} was trained for method '{blob['method']}', not 'ours'")
     lo, hi = blob["action_low"], blob["action_high"]
     pairs = [(lo[i], hi[i]) for i in range(8)]
     if any(p != pairs[4] for p in pairs[5:]):
@@ -168,8 +168,6 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
     """Load and check a policy file for ``method``, observation size and (given) action box; PolicyError otherwise."""
     path = Path(path)
     blob = _read_policy(path, method)
-    if blob["method"] != method:
-        raise PolicyError(f"{path} was trained for method '{blob['method']}', not '{method}'")
     if blob["obs_dim"] != obs_dim:
         raise PolicyError(f"{path} expects observations of size {blob['obs_dim']}, the environment gives {obs_dim} "
                           "(different lidar.beams?)")
