@@ -289,7 +289,8 @@ class MPCConfig:
     from ``env.step_s`` and ``env.ego`` so the step length and the vehicle are defined once.
     """
 
-    solver: str = F("fast", "'paper' (IPOPT single shooting, cold), 'fast' (default) or 'authors' (RK4, warm)")
+    solver: str = F("fast", "'paper' (IPOPT single shooting, cold, tol 1e-6), 'fast' (default: fatrop, scaled, "
+                    "warm-started) or 'authors' (IPOPT, RK4, warm); all solve the same problem (mpc_re)")
     horizon: int = F(50, "prediction steps N [-]")
     dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
     ego: EgoConfig = field(default_factory=EgoConfig)
@@ -298,15 +299,16 @@ class MPCConfig:
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
     ranges: DecisionRanges = field(default_factory=DecisionRanges)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    max_iter: int = F(100, "solver iteration cap ('fast' uses at most 50) [-]")
-    tol: float = F(1e-6, "solver convergence tolerance ('fast' uses at least 1e-4, 'authors' 1e-4) [-]")
-    max_wall_time_s: float = F(0.0, "wall-time budget per solve, 0 = none (IPOPT checks between iterations) [s]")
-    warm_start: bool = F(True, "fast solver: start from the shifted previous solution (primal and dual)")
-    actuate_suboptimal: bool = F(True, "ours: actuate a non-converged solve (its in-bounds controls rolled out "
-                                       "through the model: feasible, not optimal); Hard/Soft-MPC never do")
-    warm_max_iter: int = F(15, "iteration cap of a warm-started solve before the cold retry [-]")
-    backend: str = F("ipopt", "warm-start NLP solver of the multiple-shooting presets: 'ipopt', 'sqp' (exact-Hessian "
-                     "SQP + qrqp) or 'fatrop'; cold starts and failed warm starts always use IPOPT")
+    max_iter: int = F(0, "solver iteration cap per start; 0 = the preset's (paper 1000, fast 200, authors 100) [-]")
+    tol: float = F(0.0, "solver convergence tolerance; 0 = the preset's (paper 1e-6, fast and authors 1e-4 on "
+                        "their own, for fast the scaled, objective) [-]")
+    max_wall_time_s: float = F(0.0, "IPOPT wall-time budget per start, 0 = none (checked between iterations; "
+                                    "fatrop has none) [s]")
+    warm_start: bool = F(True, "fast solver: start from the previous converged plan, shifted and rolled out from the "
+                               "new state (primal only), when it costs less than the cold start")
+    all_starts: bool = F(False, "fast solver: solve from the warm and the cold start and keep the better converged "
+                                "optimum (the problem is nonconvex); costs a second solve every step")
+    backend: str = F("fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
 
     def __post_init__(self) -> None:
@@ -316,10 +318,10 @@ class MPCConfig:
         for name in ("q_x", "q_u", "q_du"):
             _check(all(q >= 0 for q in getattr(self, name)), f"mpc.{name}", "weights must be >= 0",
                    getattr(self, name))
-        _check(self.max_iter >= 1, "mpc.max_iter", "must be >= 1", self.max_iter)
+        _check(self.max_iter >= 0, "mpc.max_iter", "must be >= 1, or 0 for the preset's", self.max_iter)
+        _check(self.tol >= 0, "mpc.tol", "must be > 0, or 0 for the preset's", self.tol)
         _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
-        _check(self.backend in ("ipopt", "sqp", "fatrop"), "mpc.backend", "must be ipopt|sqp|fatrop", self.backend)
-        _check(self.warm_max_iter >= 1, "mpc.warm_max_iter", "must be >= 1", self.warm_max_iter)
+        _check(self.backend in ("fatrop", "ipopt"), "mpc.backend", "must be fatrop|ipopt", self.backend)
 
 
 # ------------------------------------------------------------------------------------ learning

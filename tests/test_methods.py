@@ -24,9 +24,8 @@ def test_nan_z_falls_back_and_the_episode_continues(make_env):
     assert info["mpc_log"]["control_source"] == "mpc"
 
 
-@pytest.mark.parametrize("suboptimal", [False, True])
-def test_mpc_failures_mid_episode_are_counted_fallbacks(make_env, suboptimal):
-    cfg = MPCConfig(max_iter=1, warm_max_iter=1, actuate_suboptimal=suboptimal)
+def test_non_converged_solves_are_never_actuated(make_env):
+    cfg = MPCConfig(max_iter=1)
     env = LatentMPCEnv(make_env(EnvConfig(episode=EpisodeConfig(max_steps=25))), cfg)
     env.reset(seed=1)
     sources = []
@@ -36,11 +35,8 @@ def test_mpc_failures_mid_episode_are_counted_fallbacks(make_env, suboptimal):
         assert not info["mpc_log"]["mpc_success"]  # one iteration never converges
         if term or trunc:
             break
-    if suboptimal:  # the iterate's in-bounds controls are actuated, never a fallback
-        assert set(sources) == {"suboptimal"} and env.follower.counts["suboptimal"] == len(sources)
-    else:
-        assert sources[0] == "stop" and set(sources) == {"stop"}  # no previous plan to shift
-        assert env.follower.counts["stop"] == len(sources)
+    assert sources[0] == "stop" and set(sources) == {"stop"}  # no previous plan to shift
+    assert env.follower.counts["stop"] == len(sources)
 
 
 def test_vanilla_nan_control_becomes_a_safe_stop(make_env):

@@ -5,6 +5,7 @@ import pytest
 
 from latent_mpc.config import EgoConfig, MPCConfig
 from latent_mpc.control import HardMPC, MPCInputError, PlanFollower, ReferenceMPC, SoftMPC, decode_z
+from latent_mpc.control.probe import closed_loop, safety_loop, z_sequence
 from latent_mpc.sim.geometry import boxes_overlap
 from latent_mpc.sim.vehicle import bicycle_step
 
@@ -69,24 +70,50 @@ def test_lateral_reference_moves_the_plan_and_zero_q_recovers_goal_only(fast, pa
     assert other_ref.cost == pytest.approx(base.cost, rel=1e-9)  # with Q_ref = 0 x_ref is irrelevant
 
 
-def test_fast_and_paper_reach_the_same_optimum(fast, paper):
-    rng = np.random.default_rng(3)
-    fast.reset()
-    x0, u = np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2)
-    for k in range(15):
-        z = np.r_[rng.uniform(0, 20), rng.uniform(-4, 4), rng.uniform(-0.2, 0.2), rng.uniform(5, 10),
-                  rng.uniform(0, 3, 4)]
-        a, b = fast.solve(x0, u, GOAL, z), paper.solve(x0, u, GOAL, z)
-        assert a.success and b.success
-        assert abs(a.cost - b.cost) <= 1e-3 * abs(b.cost)
-        x0, u = a.x[1], a.u[0]
+@pytest.mark.parametrize("regime, within, steps", [("slow", 0.95, 100), ("jump", 0.80, 100)])
+def test_fast_converges_in_closed_loop_and_agrees_with_paper(fast, paper, regime, within, steps):
+    """Issue targets on a seeded closed loop: >= 99 % converged; the optimum within 0.1 % of the
+    paper preset's (cold IPOPT, tol 1e-6) on >= 95 % (slow z) / >= 80 % (jumping z) of the steps,
+    and no worse on average (mean relative gap <= 0.5 %)."""
+    r = closed_loop(fast, z_sequence(np.random.default_rng(0), steps, regime), paper)
+    assert r["ok"].mean() >= 0.99 and r["ok_paper"].all()
+    assert len(r["gap"]) >= 0.99 * steps
+    assert np.mean(np.abs(r["gap"]) <= 1e-3) >= within
+    assert r["gap"].mean() <= 5e-3
 
 
-def test_authors_preset_uses_rk4_and_its_weights():
+@pytest.mark.parametrize("cls", [HardMPC, SoftMPC])
+def test_safety_mpcs_converge_in_closed_loop_among_cars(cls):
+    r = safety_loop(cls(MPCConfig()), 100)
+    assert r["ok"].mean() >= 0.97
+
+
+def test_a_failed_first_start_is_retried_and_reported():
+    m = ReferenceMPC(MPCConfig(max_iter=2))
+    x0 = np.array([0.0, 0.0, 0.0, 5.0])
+    sol = m.solve(x0, np.zeros(2), GOAL, Z0)
+    assert not sol.success and sol.status != "Solve_Succeeded" and np.isnan(sol.cost)
+    assert sol.starts == 1 and 2 <= sol.iterations <= 3  # no previous plan: one start (fatrop counts iterate 0)
+    first = sol.iterations
+    ok = ReferenceMPC(MPCConfig()).solve(x0, np.zeros(2), GOAL, Z0)
+    m._warm_u = ok.u  # a previous plan: the warm start and the cold start are both tried
+    sol = m.solve(x0, np.zeros(2), GOAL, Z0)
+    assert not sol.success and sol.starts == 2 and sol.iterations == 2 * first
+
+
+def test_authors_preset_integrates_with_rk4():
+    """Its plan is an RK4 (4 sub-steps) roll-out of its controls, not an Euler one."""
+    from latent_mpc.control.model import discrete_step
+
     m = ReferenceMPC(MPCConfig(solver="authors"))
-    assert m.pre.integrator == "rk4" and m.pre.substeps == 4 and m.pre.q_u == (0.1, 0.1) and m.pre.q_du == (1.0, 1.0)
-    sol = m.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), GOAL, Z0)
+    sol = m.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), GOAL, np.array([10.0, 2.0, 0.0, 8.0, 0, 2, 0, 0]))
     assert sol.success
+    for method, substeps, close in (("rk4", 4, True), ("euler", 1, False)):
+        F = discrete_step(m.cfg.ego.wheelbase_m, m.cfg.dt_s, method, substeps)
+        x = [sol.x[0]]
+        for k in range(m.N):
+            x.append(np.array(F(x[-1], sol.u[k])).reshape(-1))
+        assert np.allclose(np.array(x), sol.x, atol=1e-6) == close
 
 
 def test_speed_above_the_bound_stays_feasible(fast):
@@ -143,7 +170,7 @@ def test_hard_mpc_keeps_clear_of_a_static_obstacle_soft_may_trade():
 
 
 def test_fallback_on_infeasible_problem():
-    hard = HardMPC(MPCConfig(solver="fast", max_iter=30))
+    hard = HardMPC(MPCConfig(solver="fast"))
     x0 = np.array([0.0, 0.0, 0.0, 10.0])
     wall = np.array([[8.0, y, 0.0, 0.0, 2.0, 3.6] for y in (-3.5, 0.0, 3.5)])  # all lanes blocked, too close
     bad = hard.solve(x0, np.zeros(2), GOAL, wall)

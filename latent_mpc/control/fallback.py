@@ -1,9 +1,8 @@
-"""What reaches the actuator: a converged plan, a usable non-converged one, or a fallback.
+"""What reaches the actuator: a converged plan or a fallback, never a non-converged iterate.
 
-A converged solve is actuated ('mpc'). A non-converged one is actuated only when the planner marks
-it usable (the reference MPC's iterate, rolled out through the model, see ``MPCConfig.
-actuate_suboptimal``; 'suboptimal'). Otherwise the shifted previous plan is used for as long as it
-lasts ('shifted'), then a safe stop: full brake, straight wheels ('stop'). Every kind is counted.
+A converged solve is actuated ('mpc'). After a solve that did not converge the shifted previous
+converged plan is used for as long as it lasts ('shifted'), then a safe stop: full brake, straight
+wheels ('stop'). Every kind is counted.
 """
 
 from __future__ import annotations
@@ -21,20 +20,18 @@ class PlanFollower:
         self.ego = ego
         self.plan: np.ndarray | None = None
         self.index = 0
-        self.counts = {"suboptimal": 0, "shifted": 0, "stop": 0}
+        self.counts = {"shifted": 0, "stop": 0}
 
     def reset(self) -> None:
         """Start of an episode: no previous plan, counts back to zero."""
         self.plan, self.index = None, 0
-        self.counts = {"suboptimal": 0, "shifted": 0, "stop": 0}
+        self.counts = {"shifted": 0, "stop": 0}
 
     def control(self, sol: MPCSolution | None) -> tuple[np.ndarray, str]:
-        """(control (a, delta), source) where source is 'mpc', 'suboptimal', 'shifted' or 'stop'."""
-        if sol is not None and (sol.success or sol.usable):
+        """(control (a, delta), source) where source is 'mpc', 'shifted' or 'stop'."""
+        if sol is not None and sol.success:
             self.plan, self.index = sol.u, 0
-            if not sol.success:
-                self.counts["suboptimal"] += 1
-            return sol.u[0].copy(), "mpc" if sol.success else "suboptimal"
+            return sol.u[0].copy(), "mpc"
         if self.plan is not None and self.index + 1 < len(self.plan):
             self.index += 1
             self.counts["shifted"] += 1

@@ -4,12 +4,16 @@ All three share dynamics, goal/energy/comfort costs and box bounds; they differ 
 terms: the learned reference ``||x_k - x_ref||^2_{Q_ref}`` (ours), hard collision and road-boundary
 constraints (Hard-MPC) or the same as slack penalties (Soft-MPC). The problem is written in the
 centerline frame with x measured from the current position (the dynamics do not depend on x, and
-small numbers condition IPOPT better); solutions are shifted back before they are returned.
+small numbers condition the solver better); solutions are shifted back before they are returned.
 
-Solvers (``MPCConfig.solver``):
-- ``paper``: IPOPT, single shooting, cold start, explicit Euler -- the paper's stated set-up.
-- ``fast``: IPOPT, multiple shooting, warm-started from the shifted previous solution (primal and
-  dual), explicit Euler. The default.
+Solvers (``MPCConfig.solver``); every preset solves the same problem, they differ in how it is posed:
+- ``paper``: IPOPT, single shooting, cold start, explicit Euler, tol 1e-6 -- the paper's stated
+  set-up and the reference every other preset's optimum is compared with.
+- ``fast`` (default): multiple shooting solved by fatrop (structure-exploiting interior point), the
+  objective divided by that of the initial guess (the optimum is unchanged; the raw objective is
+  1e7-4e8), a primal-only start at a normal barrier: the previous controls shifted and rolled out
+  from the new state or, for ours, a z-dependent tracking roll-out when that costs less. A solve that
+  fails is retried once from the other start; one that still fails is reported, never actuated.
 - ``authors``: the authors' public code: multiple shooting with RK4 (4 sub-steps), IPOPT tol 1e-4,
   max_iter 100, warm start, Q_u = 0.1, Q_du = 1.
 
@@ -31,7 +35,6 @@ from latent_mpc.control.model import discrete_step
 NX, NU = 4, 2
 #: Columns of the obstacle array Hard/Soft-MPC take (centerline frame, as the env's oracle).
 OBSTACLE_COLUMNS = ("x", "y", "psi", "v", "length", "width")
-_FAR_M = 1.0e4  # where unused obstacle slots are parked, behind the ego
 
 
 class MPCInputError(ValueError):
@@ -45,7 +48,9 @@ class Preset:
     shooting: str  # "single" | "multiple"
     integrator: str  # "euler" | "rk4"
     substeps: int
-    warm_start: bool
+    backend: str  # "ipopt" | "fatrop"
+    warm_start: bool  # primal start from the shifted previous plan
+    scaled: bool  # objective divided by the initial guess's objective
     tol: float
     max_iter: int
     q_u: tuple[float, float]
@@ -53,30 +58,32 @@ class Preset:
 
 
 def preset(cfg: MPCConfig) -> Preset:
-    """The solver settings behind ``cfg.solver``."""
+    """The solver settings behind ``cfg.solver`` (``cfg.tol``/``cfg.max_iter`` override when > 0)."""
+    def own(tol: float, max_iter: int) -> tuple[float, int]:
+        return (cfg.tol or tol), (cfg.max_iter or max_iter)
+
     if cfg.solver == "paper":
-        return Preset("single", "euler", 1, False, cfg.tol, cfg.max_iter, cfg.q_u, cfg.q_du)
-    if cfg.solver == "fast":  # the authors' tolerance; a capped budget (failures fall back, counted)
-        return Preset("multiple", "euler", 1, cfg.warm_start, max(cfg.tol, 1e-4), min(cfg.max_iter, 50), cfg.q_u,
-                      cfg.q_du)
-    return Preset("multiple", "rk4", 4, True, 1e-4, 100, (0.1, 0.1), (1.0, 1.0))
+        return Preset("single", "euler", 1, "ipopt", False, False, *own(1e-6, 1000), cfg.q_u, cfg.q_du)
+    if cfg.solver == "fast":
+        return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du)
+    return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0))
 
 
 @dataclass
 class MPCSolution:
-    """One solve: plan, optimal cost, solver verdict and timing."""
+    """One solve: plan, optimal cost, solver verdict and timing. Only a converged plan is actuated."""
 
     u: np.ndarray  # (N, 2) controls (a [m/s^2], delta [rad])
     x: np.ndarray  # (N+1, 4) states (x [m], y [m], psi [rad], v [m/s]) in the centerline frame
-    cost: float  # objective of the returned plan
-    success: bool
-    status: str
-    iterations: int
-    solve_time_s: float  # wall time of the solver call alone
+    cost: float  # objective (unscaled) of the returned plan
+    success: bool  # the solver converged to its tolerance
+    status: str  # "Solve_Succeeded" or the solver's own failure status
+    iterations: int  # solver iterations, all starts together
+    solve_time_s: float  # wall time of the solver calls alone
+    starts: int = 1  # initial guesses tried (a failed first start is retried from the other one)
     x_ref: np.ndarray | None = None  # (4,) absolute reference state (ours)
     q_ref: np.ndarray | None = None  # (4,) reference weights Q_ref = z_Q * Q_x (ours)
     inputs_clipped: bool = False  # z or x0 were outside their ranges and were clipped
-    usable: bool = False  # may be actuated: converged, or (reference MPC) a non-converged plan, see below
 
 
 def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -102,7 +109,7 @@ class _Planner:
         self.half_width_m = road_half_width_m
         self.M = cfg.safety.max_obstacles if self.variant != "reference" else 0
         self.C = cfg.safety.ego_circles
-        self._warm: dict | None = None
+        self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
         self._build()
 
     # ------------------------------------------------------------------------------ build
@@ -113,19 +120,57 @@ class _Planner:
         F = discrete_step(e.wheelbase_m, cfg.dt_s, pre.integrator, pre.substeps)
         p_x0, p_u0, p_goal = ca.SX.sym("x0", NX), ca.SX.sym("u_prev", NU), ca.SX.sym("x_goal", NX)
         p_ref, p_qref = ca.SX.sym("x_ref", NX), ca.SX.sym("q_ref", NX)
-        p_obs = ca.SX.sym("obs", 6, M)  # per obstacle: x, y, vx, vy, semi-axis a, semi-axis b
-        params = [p_x0, p_u0, p_goal, p_ref, p_qref, ca.vec(p_obs)]
+        p_obs = ca.SX.sym("obs", 7, M)  # per obstacle: x, y, vx, vy, semi-axis a, semi-axis b, in use (1/0)
+        p_scale = ca.SX.sym("scale")  # the objective is divided by this (the optimum does not change)
+        params = [p_x0, p_u0, p_goal, p_ref, p_qref, ca.vec(p_obs), p_scale]
         Qx, Qu, Qdu = (ca.diag(ca.DM(q)) for q in (cfg.q_x, pre.q_u, pre.q_du))
+        multiple = pre.shooting == "multiple"
 
         U = [ca.SX.sym(f"u{k}", NU) for k in range(N)]
-        if pre.shooting == "multiple":
-            X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)]
-        else:
-            X = [p_x0]
-            for k in range(N):
-                X.append(F(X[-1], U[k]))
+        X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)] if multiple else [p_x0]
         n_soft = (M + 1) if self.variant == "soft" else 0  # one slack per obstacle + one for the road, per stage
         S = [ca.SX.sym(f"s{k}", n_soft) for k in range(N)] if n_soft else []
+
+        inf = np.inf
+        y_max = self.half_width_m - e.width_m / 2 - cfg.safety.boundary_margin_m
+        hard_y = self.variant == "hard"
+        x_lb = [-inf, -y_max if hard_y else -inf, -inf, e.v_min_mps]
+        x_ub = [inf, y_max if hard_y else inf, inf, e.v_max_mps]
+        u_lb, u_ub = [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad]
+        w, lbw, ubw, g, lbg, ubg = [], [], [], [], [], []
+        self._ix, self._iu = [], []  # index of each block inside w
+
+        def add_var(v, lo, hi, index_list):
+            if index_list is not None:
+                index_list.append(sum(int(x.numel()) for x in w))
+            w.append(v)
+            lbw.extend(lo)
+            ubw.extend(hi)
+
+        def add_rows(rows, lo, hi):
+            g.extend(rows)
+            lbg.extend(lo)
+            ubg.extend(hi)
+
+        # Stage by stage (x_k, u_k, s_k; then x_N), each stage's dynamics before its path rows: the order
+        # fatrop's structure detection needs. Path rows of stage k act on x_{k+1} = F(x_k, u_k).
+        for k in range(N):
+            if multiple:
+                add_var(X[k], [0.0] * NX if k == 0 else x_lb, [0.0] * NX if k == 0 else x_ub, self._ix)
+            add_var(U[k], u_lb, u_ub, self._iu)
+            if n_soft:
+                add_var(S[k], [0.0] * n_soft, [inf] * n_soft, None)
+            x_next = F(X[k], U[k])
+            if multiple:
+                add_rows([X[k + 1] - x_next], [0.0] * NX, [0.0] * NX)
+            else:
+                X.append(x_next)
+                add_rows([x_next[3]], [e.v_min_mps], [e.v_max_mps])
+                if hard_y:
+                    add_rows([x_next[1]], [-y_max], [y_max])
+            add_rows(*self._safety(x_next, k + 1, p_obs, S[k] if n_soft else None, y_max))
+        if multiple:
+            add_var(X[N], x_lb, x_ub, self._ix)
 
         cost = 0
         for k in range(N):
@@ -134,86 +179,30 @@ class _Planner:
             cost += ca.bilin(Qx, dx, dx) + ca.bilin(Qu, U[k], U[k]) + ca.bilin(Qdu, du, du)
             if self.variant == "reference":
                 cost += ca.dot(p_qref, (X[k] - p_ref) ** 2)
+            if n_soft:
+                cost += cfg.safety.soft_weight * ca.sumsqr(S[k]) + cfg.safety.soft_l1_weight * ca.sum1(S[k])
         dN = X[N] - p_goal
         cost += ca.bilin(Qx, dN, dN)
 
-        w, lbw, ubw, g, lbg, ubg = [], [], [], [], [], []
-        inf = np.inf
-        y_max = self.half_width_m - e.width_m / 2 - cfg.safety.boundary_margin_m
-        hard_y = self.variant == "hard"
-        x_lb = [-inf, -y_max if hard_y else -inf, -inf, e.v_min_mps]
-        x_ub = [inf, y_max if hard_y else inf, inf, e.v_max_mps]
-        u_lb, u_ub = [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad]
-        self._ix, self._iu, self._is = [], [], []  # index of each block inside w
-
-        def add_var(v, lo, hi, index_list):
-            index_list.append(sum(int(x.numel()) for x in w))
-            w.append(v)
-            lbw.extend(lo)
-            ubw.extend(hi)
-
-        for k in range(N):
-            if pre.shooting == "multiple":
-                add_var(X[k], [0.0] * NX if k == 0 else x_lb, [0.0] * NX if k == 0 else x_ub, self._ix)
-            add_var(U[k], u_lb, u_ub, self._iu)
-            if n_soft:
-                add_var(S[k], [0.0] * n_soft, [inf] * n_soft, self._is)
-            if pre.shooting == "multiple":
-                g.append(X[k + 1] - F(X[k], U[k]))
-                lbg.extend([0.0] * NX)
-                ubg.extend([0.0] * NX)
-            else:
-                g.append(X[k + 1][3])
-                lbg.append(e.v_min_mps)
-                ubg.append(e.v_max_mps)
-                if hard_y:
-                    g.append(X[k + 1][1])
-                    lbg.append(-y_max)
-                    ubg.append(y_max)
-            g_s, lo_s, hi_s = self._safety(X[k + 1], k + 1, p_obs, S[k] if n_soft else None, y_max)
-            g.extend(g_s)
-            lbg.extend(lo_s)
-            ubg.extend(hi_s)
-            if n_soft:
-                cost += cfg.safety.soft_weight * ca.sumsqr(S[k]) + cfg.safety.soft_l1_weight * ca.sum1(S[k])
-        if pre.shooting == "multiple":
-            add_var(X[N], x_lb, x_ub, self._ix)
-
-        # x0 enters through the bounds of x_0 (multiple shooting) or the parameter (single shooting)
-        self._x0_in_bounds = pre.shooting == "multiple"
         self._lbw, self._ubw = np.array(lbw, dtype=float), np.array(ubw, dtype=float)
         self._lbg, self._ubg = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
         wv, pv, gv = ca.vertcat(*w), ca.vertcat(*params), ca.vertcat(*g)
-        self._nw, self._ng = int(wv.numel()), int(gv.numel())
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": pre.tol,
-                "ipopt.max_iter": pre.max_iter}
-        if cfg.max_wall_time_s > 0:
-            opts["ipopt.max_wall_time"] = cfg.max_wall_time_s
-        cold_opts = dict(opts, **_parse_options(cfg.ipopt_extra))
-        if pre.warm_start:  # a warm start near the optimum: small barrier, few iterations, else a cold retry
-            opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                         "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.warm_start_slack_bound_push": 1e-6,
-                         "ipopt.mu_init": 1e-6, "ipopt.max_iter": min(cfg.warm_max_iter, pre.max_iter)})
-        opts.update(_parse_options(cfg.ipopt_extra))
-        plugin = "ipopt"
-        if pre.shooting == "multiple" and cfg.backend == "fatrop":
+        self._nw = int(wv.numel())
+        nlp = {"x": wv, "p": pv, "f": cost / p_scale, "g": gv}
+        if pre.backend == "fatrop" and multiple:
             plugin = "fatrop"
             opts = {"print_time": False, "structure_detection": "auto", "expand": True,
                     "equality": [bool(lo == hi) for lo, hi in zip(lbg, ubg)],
                     "fatrop.print_level": 0, "fatrop.tol": pre.tol, "fatrop.max_iter": pre.max_iter}
-            if pre.warm_start:
-                opts.update({"fatrop.mu_init": 1e-6})
-        if pre.shooting == "multiple" and cfg.backend == "sqp":
-            plugin = "sqpmethod"  # exact-Hessian SQP (regularised) with the dense active-set QP qrqp
-            opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
-                    "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False,
-                                                       "error_on_fail": False},
-                    "max_iter": min(cfg.warm_max_iter, pre.max_iter), "tol_du": pre.tol, "tol_pr": pre.tol,
-                    "convexify_strategy": "regularize", "error_on_fail": False}
-        nlp = {"x": wv, "p": pv, "f": cost, "g": gv}
+        else:
+            plugin = "ipopt"
+            opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": pre.tol,
+                    "ipopt.max_iter": pre.max_iter}
+            if cfg.max_wall_time_s > 0:
+                opts["ipopt.max_wall_time"] = cfg.max_wall_time_s
+            opts.update(_parse_options(cfg.ipopt_extra))
+        self.plugin = plugin
         self._solver = ca.nlpsol(f"mpc_{self.variant}", plugin, nlp, opts)
-        # cold starts and failed warm starts use IPOPT from scratch (robust, the same optimum)
-        self._cold = ca.nlpsol(f"mpc_{self.variant}_cold", "ipopt", nlp, cold_opts) if pre.warm_start else self._solver
         self._traj = ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T])
         self._cost = ca.Function("cost", [wv, pv], [cost])
         self._F = F
@@ -232,7 +221,10 @@ class _Planner:
                 off = (c - (self.C - 1) / 2) * (e.length_m / self.C)  # circle centres along the body
                 cx = xk[0] + off * ca.cos(xk[2])
                 cy = xk[1] + off * ca.sin(xk[2])
-                h = ((cx - ox) / p_obs[4, i]) ** 2 + ((cy - oy) / p_obs[5, i]) ** 2 - 1.0
+                # clearance in units of the ellipse's semi-axes (>= 0 outside): the same feasible set as
+                # the squared form, with bounded gradients; an unused slot is the constant row 1 >= 0
+                dist = ca.sqrt(((cx - ox) / p_obs[4, i]) ** 2 + ((cy - oy) / p_obs[5, i]) ** 2 + 1e-9)
+                h = p_obs[6, i] * (dist - 1.0) + (1.0 - p_obs[6, i])
                 rows.append(h + sk[i] if sk is not None else h)
                 lo.append(0.0)
                 hi.append(np.inf)
@@ -246,7 +238,7 @@ class _Planner:
 
     def reset(self) -> None:
         """Forget the warm start (call at the start of an episode)."""
-        self._warm = None
+        self._warm_u = None
 
     def _check(self, name: str, arr, n: int) -> np.ndarray:
         a = np.asarray(arr, dtype=float).reshape(-1)
@@ -255,10 +247,9 @@ class _Planner:
         return a
 
     def _obstacle_params(self, x0: np.ndarray, obstacles: np.ndarray | None) -> np.ndarray:
-        """(6, M) block: nearest M obstacles (by |dx|) as x-relative position, velocity and ellipse axes."""
-        out = np.zeros((6, self.M))
-        out[0] = -_FAR_M
-        out[4:] = 1.0
+        """(7, M) block: nearest M obstacles (by |dx|) as x-relative position, velocity, ellipse axes, in use."""
+        out = np.zeros((7, self.M))
+        out[4:6] = 1.0
         if self.M == 0:
             return out
         obs = np.zeros((0, 6)) if obstacles is None else np.asarray(obstacles, dtype=float).reshape(-1, 6)
@@ -272,39 +263,61 @@ class _Planner:
         for j, i in enumerate(near):
             x, y, psi, v, length, width = obs[i]
             out[:, j] = [dx[i], y, v * math.cos(psi), v * math.sin(psi),
-                         math.sqrt(2) * length / 2 + r_ego + sc.margin_m, math.sqrt(2) * width / 2 + r_ego + sc.margin_m]
+                         math.sqrt(2) * length / 2 + r_ego + sc.margin_m, math.sqrt(2) * width / 2 + r_ego + sc.margin_m,
+                         1.0]
         return out
 
-    def _initial_guess(self, x0r: np.ndarray, x0_abs: float) -> tuple[np.ndarray, dict]:
-        """Shifted previous solution (warm) or a zero-control roll-out (cold)."""
+    def _cold_controls(self, x0r: np.ndarray, x_goal: np.ndarray, ref: np.ndarray, qr: np.ndarray) -> np.ndarray:
+        """(N, 2) controls of a start that needs no previous plan.
+
+        Ours: track the weight-blended target of the goal and reference terms (a proportional speed
+        and heading law), so the start already reflects z. Hard/Soft-MPC: brake to a stop steering
+        slightly left, which keeps clear of what lies ahead and breaks the symmetry of an obstacle
+        dead ahead.
+        """
+        e, U = self.cfg.ego, np.zeros((self.N, NU))
+        if self.variant != "reference":
+            U[:, 0], U[:, 1] = e.a_min_mps2 / 2, 0.02
+            return U
+        qx = np.asarray(self.cfg.q_x, dtype=float)
+        target = (qx * x_goal + qr * ref) / np.maximum(qx + qr, 1e-9)
+        x = x0r.copy()
+        for k in range(self.N):
+            a = min(max(target[3] - x[3], e.a_min_mps2), e.a_max_mps2)  # 1/s gain on the speed error
+            heading = math.atan2(target[1] - x[1], 1.5 * max(x[3], 1.0))  # aim 1.5 s ahead at the target y
+            delta = min(max(0.5 * (heading - x[2]), -e.delta_max_rad), e.delta_max_rad)
+            U[k] = a, delta
+            x = self.model_step(x, U[k])
+        return U
+
+    def model_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One model step, speed kept inside its bounds (so a roll-out is feasible)."""
+        xn = np.array(self._F(x, u)).reshape(-1)
+        xn[3] = min(max(xn[3], self.cfg.ego.v_min_mps), self.cfg.ego.v_max_mps)
+        return xn
+
+    def _guess(self, x0r: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Decision vector of the roll-out of controls U from x0r (slacks zero)."""
         w0 = np.zeros(self._nw)
-        warm = self._warm if self.pre.warm_start else None
-        if warm is not None:
-            X = warm["x"].copy()  # absolute x; this solve measures x from x0_abs
-            X[:, 0] -= x0_abs
-            X = np.vstack([X[1:], X[-1:]])
-            X[0] = x0r
-            U = np.vstack([warm["u"][1:], warm["u"][-1:]])
-        else:  # cold: coast; the safety variants brake to a stop (clear of what lies ahead) and steer
-            U = np.zeros((self.N, NU))  # slightly left, which breaks the symmetry of an obstacle dead ahead
-            if self.variant != "reference":
-                U[:, 0], U[:, 1] = self.cfg.ego.a_min_mps2 / 2, 0.02
-            X = [x0r]
-            for k in range(self.N):
-                X.append(np.array(self._F(X[-1], U[k])).reshape(-1))
-                X[-1][3] = max(X[-1][3], self.cfg.ego.v_min_mps)
-            X = np.array(X)
+        X = self._rollout(x0r, U, clip_speed=True)
         for k, i in enumerate(self._iu):
             w0[i:i + NU] = U[k]
         for k, i in enumerate(self._ix):
             w0[i:i + NX] = X[k]
-        kw = {}
-        if warm is not None and not warm.get("primal_only"):
-            kw = {"lam_x0": warm["lam_x"], "lam_g0": warm["lam_g"]}
-        return w0, kw
+        return w0
+
+    def _starts(self, x0r, p, x_goal_r, ref, qr) -> list[np.ndarray]:
+        """Initial guesses, best first: the shifted previous plan and the cold start, ordered by objective."""
+        cold = self._guess(x0r, self._cold_controls(x0r, x_goal_r, ref, qr))
+        if self._warm_u is None or not self.pre.warm_start:
+            return [cold]
+        warm = self._guess(x0r, np.vstack([self._warm_u[1:], self._warm_u[-1:]]))
+        if self.variant == "reference" and float(self._cost(cold, p)) < float(self._cost(warm, p)):
+            return [cold, warm]
+        return [warm, cold]
 
     def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False) -> MPCSolution:
-        cfg, e = self.cfg, self.cfg.ego
+        e = self.cfg.ego
         x0 = self._check("x0", x0, NX)
         u_prev = self._check("u_prev", u_prev, NU)
         x_goal = self._check("x_goal", x_goal, NX)
@@ -317,54 +330,50 @@ class _Planner:
         x0r = x0 - shift
         ref = np.zeros(NX) if x_ref is None else x_ref - shift
         qr = np.zeros(NX) if q_ref is None else q_ref
-        p = np.concatenate([x0r, u_prev, x_goal - shift, ref, qr, self._obstacle_params(x0, obstacles).T.reshape(-1)])
+        p = np.concatenate([x0r, u_prev, x_goal - shift, ref, qr, self._obstacle_params(x0, obstacles).T.reshape(-1),
+                            [1.0]])
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
-        if self._x0_in_bounds:
+        if self._ix:  # multiple shooting: x_0 is fixed by its bounds
             lbw[self._ix[0]:self._ix[0] + NX] = x0r
             ubw[self._ix[0]:self._ix[0] + NX] = x0r
-        w0, warm_kw = self._initial_guess(x0r, x0[0])
-        t0 = time.perf_counter()
-        solver = self._solver if warm_kw else self._cold
-        res = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg, **warm_kw)
-        stats = solver.stats()
-        iterations = int(stats.get("iter_count", 0))
-        suboptimal_ok = self.variant == "reference" and cfg.actuate_suboptimal
-        if warm_kw and not stats.get("success", False) and not suboptimal_ok:  # not converged: retry cold
-            res = self._cold(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
-            stats = self._cold.stats()
+        starts = self._starts(x0r, p, x_goal - shift, ref, qr)
+        iterations, dt, status, n = 0, 0.0, "", 0
+        best: tuple[float, np.ndarray] | None = None  # (cost, w) of the best converged start
+        for w0 in starts:
+            if best is not None and not self.cfg.all_starts:
+                break
+            n += 1
+            if self.pre.scaled:
+                p[-1] = max(1.0, float(self._cost(w0, p)))
+            t0 = time.perf_counter()
+            res = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
+            dt += time.perf_counter() - t0
+            stats = self._solver.stats()
             iterations += int(stats.get("iter_count", 0))
-        dt = time.perf_counter() - t0
-        w = np.array(res["x"]).reshape(-1)
+            w = np.array(res["x"]).reshape(-1)
+            if bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))):
+                cost = float(self._cost(w, p))
+                if best is None or cost < best[0]:
+                    best = (cost, w)
+            elif best is None:
+                status = f"{self.plugin}: {stats.get('return_status', 'failed')}"
+        ok = best is not None
+        cost, w = best if ok else (np.nan, w)
         X, U = (np.array(a) for a in self._traj(w, p))
         X = X + shift
-        ok = bool(stats.get("success", False)) and np.all(np.isfinite(w))
-        usable = ok
-        if not ok and suboptimal_ok and np.all(np.isfinite(U)):
-            # IPOPT keeps every iterate inside the control box, and the reference MPC has no other
-            # constraints: the iterate's controls, rolled out through the model, are a feasible plan.
-            U = np.clip(U, [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad])
-            X = self._rollout(x0, U)
-            usable = True
-        if ok or usable:  # a usable iterate's multipliers are as good a start as any
-            self._warm = {"x": X.copy(), "u": U.copy(), "lam_x": np.array(res["lam_x"]).reshape(-1),
-                          "lam_g": np.array(res["lam_g"]).reshape(-1)}
-        elif np.all(np.isfinite(w)):  # the last iterate is a better start than a roll-out; its duals are not
-            self._warm = {"x": X.copy(), "u": U.copy(), "primal_only": True}
-        else:
-            self._warm = None
-        cost = float(res["f"]) if ok else self.objective(x0, u_prev, x_goal, U, x_ref, q_ref)
-        return MPCSolution(u=U, x=X, cost=cost, success=ok, usable=usable,
-                           status=str(stats.get("return_status", "")),
-                           iterations=iterations, solve_time_s=dt,
+        self._warm_u = U.copy() if ok else None
+        status = "Solve_Succeeded" if ok else status
+        return MPCSolution(u=U, x=X, cost=cost, success=ok, status=status, iterations=iterations,
+                           solve_time_s=dt, starts=n,
                            x_ref=None if x_ref is None else np.asarray(x_ref, dtype=float).copy(),
                            q_ref=None if q_ref is None else np.asarray(q_ref, dtype=float).copy(),
                            inputs_clipped=clipped)
 
-    def _rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def _rollout(self, x0: np.ndarray, U: np.ndarray, clip_speed: bool = False) -> np.ndarray:
         """(N+1, 4) states of the control sequence U from x0 under the MPC's own model."""
         X = [np.asarray(x0, dtype=float)]
         for k in range(self.N):
-            X.append(np.array(self._F(X[-1], U[k])).reshape(-1))
+            X.append(self.model_step(X[-1], U[k]) if clip_speed else np.array(self._F(X[-1], U[k])).reshape(-1))
         return np.array(X)
 
     def objective(self, x0, u_prev, x_goal, U: np.ndarray, x_ref=None, q_ref=None) -> float:

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
-from latent_mpc.harness.episodes import run_episode
+from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
 from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
                                         with_policy_ranges)
@@ -162,6 +162,7 @@ def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
                    solve_time_median_s=float(np.median(times)) if has else np.nan,
                    solve_time_p95_s=float(np.percentile(times, 95)) if has else np.nan,
                    solves=len(times), fallback_steps=int(g["fallbacks"].sum()),
+                   **rates(len(times), int(g["converged"].sum()), int(g["steps"].sum()), int(g["fallbacks"].sum())),
                    seeds=f"{seed}..{seed + n - 1}")
         out.append(row)
     return pd.DataFrame(out)
@@ -178,10 +179,14 @@ def _write(run: Path, rows, steps, veh, table: pd.DataFrame, extra: dict) -> Non
     (run / "run.json").write_text(json.dumps(info, indent=2, default=str))
 
 
+def _pct(v: float) -> str:
+    return "-" if np.isnan(v) else f"{v:.2f}"
+
+
 def format_table(table: pd.DataFrame) -> str:
     """Markdown version of Table I."""
     lines = ["| method | oracle | pred. | succ. % [95% CI] | coll. % | time-out % | off-road % (+ lost) | speed m/s | "
-             "solve mean / median / p95 s |", "|---|---|---|---|---|---|---|---|---|"]
+             "solve mean / median / p95 s | converged % | fallback % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for _, r in table.iterrows():
         solve = ("-" if np.isnan(r.solve_time_mean_s) else
                  f"{r.solve_time_mean_s:.4f} / {r.solve_time_median_s:.4f} / {r.solve_time_p95_s:.4f}")
@@ -189,7 +194,7 @@ def format_table(table: pd.DataFrame) -> str:
                      f"{r.success_pct:.0f} [{r.success_ci_low_pct:.0f}, {r.success_ci_high_pct:.0f}] | "
                      f"{r.collision_pct:.0f} | {r.timeout_pct:.0f} | {r.off_road_pct:.0f} (+{r.ego_lost_pct:.0f}) | "
                      f"{r.mean_speed_mps:.2f} | "
-                     f"{solve} |")
+                     f"{solve} | {_pct(r.converged_pct)} | {_pct(r.fallback_pct)} |")
     return "\n".join(lines)
 
 

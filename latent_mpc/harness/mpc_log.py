@@ -30,7 +30,7 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
         X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
         out.update(x_ref=sol.x_ref[0], y_ref=sol.x_ref[1], psi_ref=sol.x_ref[2], v_ref=sol.x_ref[3],
                    X_ref=float(X[0]), Y_ref=float(Y[0]))
-    if sol.success or sol.usable:
+    if sol.success:
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
     return out

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from latent_mpc.config import Config, replace_path
-from latent_mpc.harness.episodes import run_episode
+from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.methods import PolicyController, method_env, save_policy
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
@@ -56,7 +56,7 @@ class CsvLog:
 
 
 METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision", "timeout", "off_road", "steps",
-           "mean_speed_mps", "fallbacks", "solve_time_mean_s", "env_steps_per_s", "updates", "updates_per_s",
+           "mean_speed_mps", "fallbacks", "converged_pct", "fallback_pct", "solve_time_mean_s", "env_steps_per_s", "updates", "updates_per_s",
            "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
 EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
          "mean_speed_mps", "mean_return"]
@@ -73,16 +73,23 @@ def evaluate(env: gym.Env, agent: SACAgent, seeds: list[int]) -> dict:
 
 def _new_stats(seed: int = -1) -> dict:
     """Running totals of one episode in collection (seed -1: chosen by a worker's own RNG)."""
-    return {"return": 0.0, "steps": 0, "fallbacks": 0, "seed": seed, "solve": []}
+    return {"return": 0.0, "steps": 0, "fallbacks": 0, "converged": 0, "seed": seed, "solve": []}
 
 
-def _account(st: dict, reward: float, fallback: bool, solve_time_s: float) -> None:
-    """Add one step to an episode's running totals."""
+def _account(st: dict, reward: float, mlog: dict, i: int | None = None) -> None:
+    """Add one step to an episode's running totals (``mlog``: the step's MPC log; vector envs: entry ``i``)."""
+    def get(key, default):
+        if key not in mlog:
+            return default
+        return mlog[key] if i is None else mlog[key][i]
+
     st["return"] += reward
     st["steps"] += 1
-    st["fallbacks"] += int(fallback)
+    st["fallbacks"] += int(bool(get("fallback", False)))
+    solve_time_s = float(get("solve_time_s", np.nan))
     if np.isfinite(solve_time_s):
-        st["solve"].append(float(solve_time_s))
+        st["solve"].append(solve_time_s)
+        st["converged"] += int(bool(get("mpc_success", False)))
 
 
 class _Collector:
@@ -121,7 +128,7 @@ class _Collector:
             nxt, r, term, trunc, info = self.env.step(actions[0])
             st = self._stats[0]
             mlog = info.get("mpc_log", {})
-            _account(st, r, mlog.get("fallback", False), mlog.get("solve_time_s", np.nan))
+            _account(st, r, mlog)
             terminal = np.array([info["reason"] in self._terminal])
             done_rows = []
             if term or trunc:
@@ -152,8 +159,7 @@ class _Collector:
             src = info["final_info"] if done[i] else info  # vector infos are dicts of per-env arrays
             st = self._stats[i]
             mlog = src.get("mpc_log", {})
-            _account(st, float(r[i]), mlog["fallback"][i] if "fallback" in mlog else False,
-                     float(mlog["solve_time_s"][i]) if "solve_time_s" in mlog else np.nan)
+            _account(st, float(r[i]), mlog, i)
             if done[i]:
                 fin = {"reason": str(src["reason"][i]), "mean_speed_mps": float(src["mean_speed_mps"][i])}
                 next_obs[i] = info["final_obs"][i]
@@ -173,7 +179,7 @@ class _Collector:
         return {"episode": self.episode, "seed": st["seed"], "return": st["return"], "reason": reason,
                 "success": reason == "success", "collision": reason == "collision", "timeout": reason == "timeout",
                 "off_road": reason == "off_road", "steps": st["steps"], "mean_speed_mps": info["mean_speed_mps"],
-                "fallbacks": st["fallbacks"],
+                "fallbacks": st["fallbacks"], **rates(len(st["solve"]), st["converged"], st["steps"], st["fallbacks"]),
                 "solve_time_mean_s": float(np.mean(st["solve"])) if st["solve"] else np.nan}
 
     def close(self) -> None:
