@@ -1,9 +1,10 @@
 """MPC solve times and convergence: every preset on the same problems, in one run.
 
 Ours (ReferenceMPC) runs in closed loop (the bicycle model driven by each preset's own first control)
-under two z regimes a policy produces: ``slow`` (z drifts by ~1 % of its range per step) and
-``jump`` (on 30 % of steps a fresh uniform draw from Table II, else a ~5 % move, as a stochastic
-training policy does). At every step the same problem is also solved by the ``paper`` preset (cold,
+under the z regimes of ``latent_mpc.control.probe.z_sequence``: ``slow`` (z drifts by ~1 % of its
+range per step from a lane-keeping z), ``jump`` (on 30 % of steps a fresh uniform draw from Table II,
+else a ~5 % move, as a stochastic training policy does) and, for the default preset only,
+``slow-any`` (the slow drift from a uniform draw of the whole box). At every step the same problem is also solved by the ``paper`` preset (cold,
 IPOPT, tol 1e-6), which gives the speed-up and the cost gap (fast - paper) / paper where both converge.
 Hard-/Soft-MPC run in closed loop among constant-speed cars (paper preset: a few steps, it is slow).
 
@@ -57,10 +58,12 @@ def main() -> None:
     print("| preset | regime | solves | median ms | p95 ms | converged % | iters | starts | within 0.1 % of paper % | "
           "at most 0.1 % worse % | mean gap % | max gap % | min gap % | speed-up vs paper |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for regime in ("slow", "jump"):
+    for regime in ("slow", "jump", "slow-any"):
         zs = [z_sequence(np.random.default_rng(s), args.steps, regime) for s in seeds]
         res = {}
         for name, kw in PRESETS.items():
+            if regime == "slow-any" and name != "fast (fatrop) *":
+                continue
             m = ReferenceMPC(dataclasses.replace(MPCConfig(), **kw))
             runs = [closed_loop(m, z, paper if name.endswith("*") else None) for z in zs]
             res[name] = {k: np.concatenate([r[k] for r in runs]) for k in runs[0]}

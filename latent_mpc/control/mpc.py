@@ -10,8 +10,8 @@ Solvers (``MPCConfig.solver``); every preset solves the same problem, they diffe
 - ``paper``: IPOPT, single shooting, cold start, explicit Euler, tol 1e-6 -- the paper's stated
   set-up and the reference every other preset's optimum is compared with.
 - ``fast`` (default): multiple shooting solved by fatrop (structure-exploiting interior point), the
-  objective divided by that of the initial guess (the optimum is unchanged; the raw objective is
-  1e7-4e8), a primal-only start at a normal barrier: the previous controls shifted and rolled out
+  objective scaled so that the initial guess costs 100 (the optimum is unchanged; the raw
+  objective is 1e7-4e8), a primal-only start at a normal barrier: the previous controls shifted and rolled out
   from the new state or, for ours, a z-dependent tracking roll-out when that costs less. A solve that
   fails is retried once from the other start; one that still fails is reported, never actuated.
 - ``authors``: the authors' public code: multiple shooting with RK4 (4 sub-steps), IPOPT tol 1e-4,
@@ -33,6 +33,9 @@ from latent_mpc.config import MPCConfig
 from latent_mpc.control.model import discrete_step
 
 NX, NU = 4, 2
+#: 'fast' divides the objective so that the initial guess costs this much: O(100), like IPOPT's own
+#: gradient scaling; with O(1) the tol-1e-4 stop left 17 % of slow-z optima > 0.1 % off 'paper'.
+_SCALED_START_COST = 100.0
 #: Columns of the obstacle array Hard/Soft-MPC take (centerline frame, as the env's oracle).
 OBSTACLE_COLUMNS = ("x", "y", "psi", "v", "length", "width")
 
@@ -50,7 +53,7 @@ class Preset:
     substeps: int
     backend: str  # "ipopt" | "fatrop"
     warm_start: bool  # primal start from the shifted previous plan
-    scaled: bool  # objective divided by the initial guess's objective
+    scaled: bool  # objective scaled so that the initial guess costs _SCALED_START_COST
     tol: float
     max_iter: int
     q_u: tuple[float, float]
@@ -344,7 +347,7 @@ class _Planner:
                 break
             n += 1
             if self.pre.scaled:
-                p[-1] = max(1.0, float(self._cost(w0, p)))
+                p[-1] = max(1.0, float(self._cost(w0, p))) / _SCALED_START_COST
             t0 = time.perf_counter()
             res = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
             dt += time.perf_counter() - t0

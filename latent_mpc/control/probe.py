@@ -16,15 +16,24 @@ GOAL_M = 275.0  # [m] goal distance ahead of the start, as in an episode
 _BRAKE = np.array([-4.0, 0.0])  # [m/s^2, rad] what a closed loop applies after a failed solve
 
 
+CRUISE_Z = np.array([10.0, 0.0, 0.0, 8.0, 1.0, 1.0, 1.0, 1.0])  # a lane-keeping z: 10 m ahead, centre, 8 m/s
+
+
 def z_sequence(rng: np.random.Generator, n: int, regime: str) -> list[np.ndarray]:
-    """Decision vectors inside Table II: a slow random walk, or jumps on 30 % of steps."""
+    """Decision vectors inside Table II, as a policy produces them.
+
+    ``slow``: a random walk of ~1 % of each range per step from a lane-keeping z; ``slow-any``: the
+    same walk from a uniform draw of the whole box (often a z no useful policy outputs, where the
+    nonconvex problem has several local optima); ``jump``: on 30 % of steps a fresh uniform draw
+    from the box, else a ~5 % move (a stochastic training policy).
+    """
     low, high = (np.array(b) for b in MPCConfig().ranges.low_high())
-    z, out = rng.uniform(low, high), []
+    z, out = (CRUISE_Z.copy() if regime == "slow" else rng.uniform(low, high)), []
     for _ in range(n):
         if regime == "jump" and rng.random() < 0.3:
             z = rng.uniform(low, high)
         else:
-            z = np.clip(z + rng.normal(0.0, 0.01 if regime == "slow" else 0.05, 8) * (high - low), low, high)
+            z = np.clip(z + rng.normal(0.0, 0.05 if regime == "jump" else 0.01, 8) * (high - low), low, high)
         out.append(z.copy())
     return out
 
