@@ -3,23 +3,43 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
-from latent_mpc.cliargs import add_config_args, config_from_args
+from latent_mpc.cliargs import add_config_args, config_from_args, flag
 from latent_mpc.config import Config, ConfigError, replace_path
 
+#: Shortcut options and the config field each one sets: ``--traffic full`` is ``--traffic.mode full``.
+SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": "mpc.solver", "trials": "eval.trials",
+             "seed": "eval.seed", "workers": "eval.workers"}
 
-def _config(ns: argparse.Namespace) -> Config:
+
+def _given(ns: argparse.Namespace) -> dict[str, object]:
+    """Config fields the user set explicitly (by their own option or a shortcut), dotted path -> value."""
+    out = {k[4:]: v for k, v in vars(ns).items() if k.startswith("cfg:") and v is not None}
+    for name, path in SHORTCUTS.items():
+        value = getattr(ns, name, None)
+        if value is None:
+            continue
+        if path in out and out[path] != value:
+            raise ConfigError(f"{path}: --{name} {value} contradicts {flag(path)} {out[path]}; give one of them")
+        out[path] = value
+    return out
+
+
+def _config(ns: argparse.Namespace, defaults: dict[str, object] | None = None) -> Config:
+    """The config of the options given; ``defaults`` (a command's own) apply only to fields not given."""
+    given = _given(ns)
     cfg = config_from_args(Config, ns)
-    if getattr(ns, "traffic", None):
-        cfg = replace_path(cfg, "env.traffic.mode", ns.traffic)
+    for path, value in {**(defaults or {}), **given}.items():
+        cfg = replace_path(cfg, path, value)
     return cfg
 
 
 def _cmd_rollout(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.rollout import rollout
 
-    run = rollout(_config(ns), ns.controller, ns.episodes, ns.seed, ns.out)
+    run = rollout(_config(ns), ns.controller, ns.episodes, ns.rollout_seed, ns.out)
     print(f"wrote {run}")
 
 
@@ -28,22 +48,21 @@ def _policies(ns: argparse.Namespace) -> dict:
 
 
 def _eval_config(ns: argparse.Namespace) -> Config:
-    cfg = _config(ns)
-    for name, path in (("trials", "eval.trials"), ("seed", "eval.seed"), ("workers", "eval.workers")):
-        if getattr(ns, name, None) is not None:
-            cfg = replace_path(cfg, path, getattr(ns, name))
-    if getattr(ns, "solver", None):
-        cfg = replace_path(cfg, "mpc.solver", ns.solver)
-    return cfg
+    return _config(ns, {"env.traffic.mode": "simplified"})  # Table I's traffic unless told otherwise
 
 
 def _cmd_train(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.train import train
 
-    cfg = _config(ns)
-    if ns.method:
-        cfg = replace_path(cfg, "train.method", ns.method)
-    print(f"wrote {train(cfg, ns.out, ns.resume)}")
+    if not ns.resume:
+        print(f"wrote {train(_config(ns), ns.out)}")
+        return
+    given = _given(ns)
+    others = sorted(set(given) - {"train.total_steps"}) + (["--out"] if ns.out else [])
+    if others:
+        raise ConfigError(f"{others[0]}: --resume continues the run's stored configuration; only "
+                          f"--train.total-steps may be given with it (got {', '.join(others)})")
+    print(f"wrote {train(resume=ns.resume, total_steps=given.get('train.total_steps'))}")
 
 
 def _cmd_compare(ns: argparse.Namespace) -> None:
@@ -99,8 +118,8 @@ def _cmd_ship(ns: argparse.Namespace) -> None:
 def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
-    p.add_argument("--traffic", choices=("full", "simplified"), default="simplified",
-                   help="traffic mode (Table I uses simplified)")
+    p.add_argument("--traffic", choices=("full", "simplified"), default=None,
+                   help="shortcut for --traffic.mode (default here: simplified, Table I's)")
     p.add_argument("--solver", choices=("paper", "fast", "authors"), default=None,
                    help="MPC solver preset, applied to every MPC method alike")
     p.add_argument("--workers", type=int, default=None, help="worker processes (one SUMO each)")
@@ -119,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("rollout", allow_abbrev=False, help="drive with a built-in controller and write steps/vehicles Parquet logs")
     r.add_argument("--controller", default="keep-lane", help="keep-lane | random")
     r.add_argument("--episodes", type=int, default=3, help="number of episodes [-]")
-    r.add_argument("--seed", type=int, default=0, help="seed of the first episode (then +1 each)")
+    r.add_argument("--seed", type=int, default=0, dest="rollout_seed", help="seed of the first episode (then +1 each)")
     r.add_argument("--traffic", choices=("full", "simplified"), help="shortcut for --traffic.mode")
     r.add_argument("--out", default=None, help="run directory (default runs/rollout-...)")
     add_config_args(r, Config)
@@ -169,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; configuration errors print one line naming the field and exit 2."""
     ns = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     from latent_mpc.harness.methods import PolicyError
     from latent_mpc.learning.checkpoint import CheckpointError
     from latent_mpc.sim import NetError, SumoError, TrafficError

@@ -14,15 +14,19 @@ from typing import Any
 from latent_mpc.config import DERIVED_FIELDS, ConfigError
 
 
-def _flag(path: str) -> str:
+def flag(path: str) -> str:
+    """The CLI option of a dotted config path (``env.road.lanes`` -> ``--road.lanes``)."""
     return "--" + (path[len("env."):] if path.startswith("env.") else path).replace("_", "-")
 
 
 def _parser_for(tp: Any):
+    """A string -> value parser for a field's annotated type (the config re-checks the value)."""
     origin = typing.get_origin(tp)
     if origin is tuple:
         (inner, *_) = typing.get_args(tp)
         return lambda s: tuple(inner(v) for v in s.split(","))
+    if origin is typing.Literal:
+        return str
     if tp is bool:
         def parse_bool(s: str) -> bool:
             if s.lower() in ("1", "true", "yes", "on"):
@@ -55,8 +59,10 @@ def add_config_args(parser: argparse.ArgumentParser, cls: type) -> None:
         group = groups.setdefault(group_name, parser.add_argument_group(f"config: {group_name}"))
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
-        group.add_argument(_flag(path), dest="cfg:" + path, type=_parser_for(tp), default=None,
-                           metavar=tp.__name__ if isinstance(tp, type) else "V,V,...",
+        choices = typing.get_args(tp) if typing.get_origin(tp) is typing.Literal else None
+        metavar = "{" + ",".join(choices) + "}" if choices else tp.__name__ if isinstance(tp, type) else "V,V,..."
+        group.add_argument(flag(path), dest="cfg:" + path, type=_parser_for(tp), default=None, choices=choices,
+                           metavar=metavar,
                            help=f"{f.metadata.get('help', '')} (default: {shown})".replace("%", "%%"))
 
 
@@ -66,8 +72,19 @@ def config_from_args(cls: type, ns: argparse.Namespace, base: Any = None) -> Any
     return build(cls, overrides, base)
 
 
+def leaf_paths(cls: type) -> list[str]:
+    """Dotted paths of every settable leaf field of ``cls`` (derived fields excluded)."""
+    return [path for path, _, _ in _walk(cls)]
+
+
 def build(cls: type, overrides: dict[str, Any], base: Any = None, prefix: str = "") -> Any:
-    """Construct ``cls`` bottom-up from dotted overrides; a bad value raises ConfigError naming it."""
+    """Construct ``cls`` bottom-up from dotted overrides; an unknown key or bad value raises ConfigError."""
+    if not prefix:
+        unknown = sorted(k for k in overrides if k not in set(leaf_paths(cls))
+                         and not any(k == d or k.startswith(d + ".") for d in DERIVED_FIELDS))
+        if unknown:
+            raise ConfigError(f"{unknown[0]}: unknown field of {cls.__name__}"
+                              + (f" (and {len(unknown) - 1} more: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""))
     hints = typing.get_type_hints(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):

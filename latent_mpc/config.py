@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 
 class ConfigError(ValueError):
@@ -30,10 +31,56 @@ def _check(cond: bool, name: str, msg: str, value: Any) -> None:
         raise ConfigError(f"{name}: {msg} (got {value!r})")
 
 
+def _coerce(value: Any, tp: Any, name: str) -> Any:
+    """``value`` as the annotated type ``tp`` (int -> float, list -> tuple), or ConfigError naming the field."""
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is Literal:
+        _check(value in args, name, f"must be one of {', '.join(map(str, args))}", value)
+        return value
+    if origin is tuple:
+        _check(isinstance(value, (tuple, list)) and len(value) == len(args), name,
+               f"must be {len(args)} comma-separated values", value)
+        return tuple(_coerce(v, t, name) for v, t in zip(value, args))
+    if tp is bool:
+        _check(isinstance(value, bool), name, "must be true or false", value)
+    elif tp is int:
+        _check(isinstance(value, int) and not isinstance(value, bool), name, "must be an integer", value)
+    elif tp is float:
+        _check(isinstance(value, (int, float)) and not isinstance(value, bool), name, "must be a number", value)
+        return float(value)
+    elif tp is str:
+        _check(isinstance(value, str), name, "must be a string", value)
+    elif dataclasses.is_dataclass(tp):
+        _check(isinstance(value, tp), name, f"must be a {tp.__name__}", value)
+    return value
+
+
+def section(prefix: str):
+    """Decorator: a frozen config dataclass whose fields are type-checked (and coerced) on construction.
+
+    ``prefix`` is the dotted path of the section in the tree (``road``, ``mpc.safety``), so every
+    error names the field as the CLI spells it. The class's own ``__post_init__`` checks values after.
+    """
+    def wrap(cls):
+        own = cls.__dict__.get("__post_init__")
+
+        def __post_init__(self) -> None:
+            hints = typing.get_type_hints(type(self))
+            for f in dataclasses.fields(self):
+                name = f"{prefix}.{f.name}" if prefix else f.name
+                object.__setattr__(self, f.name, _coerce(getattr(self, f.name), hints[f.name], name))
+            if own is not None:
+                own(self)
+
+        cls.__post_init__ = __post_init__
+        return dataclass(frozen=True)(cls)
+    return wrap
+
+
 # ----------------------------------------------------------------------------------------- sim
 
 
-@dataclass(frozen=True)
+@section("road")
 class RoadConfig:
     """The closed multi-lane ring road built by netconvert (see ``latent_mpc.sim.network``)."""
 
@@ -61,7 +108,7 @@ class RoadConfig:
         return self.lanes * self.lane_width_m / 2.0
 
 
-@dataclass(frozen=True)
+@section("ego")
 class EgoConfig:
     """The externally simulated ego vehicle: kinematic bicycle (paper eq. 1) + command converter.
 
@@ -94,7 +141,7 @@ class EgoConfig:
                (self.a_min_mps2, self.a_max_mps2))
 
 
-@dataclass(frozen=True)
+@section("lidar")
 class LidarConfig:
     """Geometric 2-D lidar: beams evenly spread over the field of view around the ego heading."""
 
@@ -109,7 +156,10 @@ class LidarConfig:
         _check(self.range_m > 0, "lidar.range_m", "must be positive", self.range_m)
 
 
-TRAFFIC_MODES = ("full", "simplified")
+TrafficMode = Literal["full", "simplified"]
+TRAFFIC_MODES = typing.get_args(TrafficMode)
+#: Why an episode is (still) running or ended; ``info['reason']`` of the environment.
+REASONS = ("running", "success", "collision", "off_road", "timeout", "ego_lost")
 
 
 @dataclass(frozen=True)
@@ -141,11 +191,11 @@ def participant_types(traffic: "TrafficConfig") -> tuple[VehicleType, ...]:
     return tuple(FULL_MIX[i % len(FULL_MIX)] for i in range(n))
 
 
-@dataclass(frozen=True)
+@section("traffic")
 class TrafficConfig:
     """Participants driven by SUMO's own car-following and lane-change models."""
 
-    mode: str = F("full", "'full' = 9 mixed participants, 'simplified' = 6 identical cars (Table I)")
+    mode: TrafficMode = F("full", "'full' = 9 mixed participants, 'simplified' = 6 identical cars (Table I)")
     count: int = F(-1, "number of participants; -1 takes the mode's default (9 or 6) [-]")
     spawn_min_ahead_m: float = F(15.0, "nearest spawn distance ahead of the ego along the ring [m]")
     spawn_max_ahead_m: float = F(135.0, "farthest spawn distance ahead of the ego along the ring [m]")
@@ -153,7 +203,6 @@ class TrafficConfig:
     speed_scale: float = F(1.0, "multiplies every type's desired speed [-]")
 
     def __post_init__(self) -> None:
-        _check(self.mode in TRAFFIC_MODES, "traffic.mode", f"must be one of {TRAFFIC_MODES}", self.mode)
         _check(self.count >= -1, "traffic.count", "must be >= 0, or -1 for the mode default", self.count)
         _check(0.0 <= self.spawn_min_ahead_m < self.spawn_max_ahead_m, "traffic.spawn_max_ahead_m",
                "need 0 <= spawn_min_ahead_m < spawn_max_ahead_m", (self.spawn_min_ahead_m, self.spawn_max_ahead_m))
@@ -168,7 +217,7 @@ class TrafficConfig:
         return 9 if self.mode == "full" else 6
 
 
-@dataclass(frozen=True)
+@section("episode")
 class EpisodeConfig:
     """Start, goal and limits of one episode."""
 
@@ -186,7 +235,7 @@ class EpisodeConfig:
         _check(self.offroad_end_m >= 0, "episode.offroad_end_m", "must be >= 0", self.offroad_end_m)
 
 
-@dataclass(frozen=True)
+@section("reward")
 class RewardConfig:
     """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
 
@@ -199,21 +248,17 @@ class RewardConfig:
     speed_bonus: bool = F(True, "r_speed: add the episode's mean speed on reaching the goal")
 
 
-@dataclass(frozen=True)
+@section("sumo")
 class SumoConfig:
     """Options handed to SUMO."""
 
-    collision_action: str = F("warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
+    collision_action: Literal["none", "warn", "teleport", "remove"] = F("warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
     extra_args: str = F("", "further SUMO options, space separated")
     fcd_output: str = F("", "write SUMO fcd-output (sumo-gui replay) here; '{reset}' in the name is replaced by "
                               "the episode's reset count (1, 2, ...) so each episode gets its own file")
 
-    def __post_init__(self) -> None:
-        _check(self.collision_action in ("none", "warn", "teleport", "remove"), "sumo.collision_action",
-               "must be none|warn|teleport|remove", self.collision_action)
 
-
-@dataclass(frozen=True)
+@section("")
 class EnvConfig:
     """Everything the driving environment needs; ``step_s`` is the one step length of the platform."""
 
@@ -245,10 +290,11 @@ class EnvConfig:
 
 # ------------------------------------------------------------------------------------- control
 
-SOLVERS = ("paper", "fast", "authors")
+Solver = Literal["paper", "fast", "authors"]
+SOLVERS = typing.get_args(Solver)
 
 
-@dataclass(frozen=True)
+@section("mpc.ranges")
 class DecisionRanges:
     """Lower/upper bounds of the decision vector z (Table II)."""
 
@@ -264,7 +310,7 @@ class DecisionRanges:
         return tuple(r[0] for r in rs), tuple(r[1] for r in rs)
 
 
-@dataclass(frozen=True)
+@section("mpc.safety")
 class SafetyConfig:
     """Collision and road-boundary terms of Hard-MPC / Soft-MPC (Section VI-C)."""
 
@@ -281,7 +327,7 @@ class SafetyConfig:
         _check(self.ego_circles >= 1, "mpc.safety.ego_circles", "must be >= 1", self.ego_circles)
 
 
-@dataclass(frozen=True)
+@section("mpc")
 class MPCConfig:
     """Reference-tracking MPC of problem (mpc_re); defaults are the paper's (Section VI-A).
 
@@ -289,7 +335,7 @@ class MPCConfig:
     from ``env.step_s`` and ``env.ego`` so the step length and the vehicle are defined once.
     """
 
-    solver: str = F("fast", "'paper' (IPOPT single shooting, cold, tol 1e-6), 'fast' (default: fatrop, scaled, "
+    solver: Solver = F("fast", "'paper' (IPOPT single shooting, cold, tol 1e-6), 'fast' (default: fatrop, scaled, "
                     "warm-started) or 'authors' (IPOPT, RK4, warm); all solve the same problem (mpc_re)")
     horizon: int = F(50, "prediction steps N [-]")
     dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
@@ -308,11 +354,14 @@ class MPCConfig:
                                "new state (primal only), when it costs less than the cold start")
     all_starts: bool = F(False, "fast solver: solve from the warm and the cold start and keep the better converged "
                                 "optimum (the problem is nonconvex); costs a second solve every step")
-    backend: str = F("fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
+    backend: Literal["fatrop", "ipopt"] = F("fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
 
     def __post_init__(self) -> None:
-        _check(self.solver in SOLVERS, "mpc.solver", f"must be one of {SOLVERS}", self.solver)
+        if self.solver == "authors":  # its weights are part of what the preset is
+            _check(self.q_u == (1.0, 1.0) and self.q_du == (0.1, 0.1), "mpc.q_u",
+                   "the 'authors' preset uses its own Q_u = 0.1, Q_du = 1; set weights with --mpc.solver fast or "
+                   "paper", (self.q_u, self.q_du))
         _check(2 <= self.horizon <= 200, "mpc.horizon", "must be in [2, 200]", self.horizon)
         _check(self.dt_s > 0, "mpc.dt_s", "must be positive", self.dt_s)
         for name in ("q_x", "q_u", "q_du"):
@@ -321,16 +370,16 @@ class MPCConfig:
         _check(self.max_iter >= 0, "mpc.max_iter", "must be >= 1, or 0 for the preset's", self.max_iter)
         _check(self.tol >= 0, "mpc.tol", "must be > 0, or 0 for the preset's", self.tol)
         _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
-        _check(self.backend in ("fatrop", "ipopt"), "mpc.backend", "must be fatrop|ipopt", self.backend)
 
 
 # ------------------------------------------------------------------------------------ learning
 
 METHODS = ("ours", "vanilla-rl", "hard-mpc", "soft-mpc")
-TRAINABLE = ("ours", "vanilla-rl")
+Trainable = Literal["ours", "vanilla-rl"]
+TRAINABLE = typing.get_args(Trainable)
 
 
-@dataclass(frozen=True)
+@section("sac")
 class SACConfig:
     """Soft actor-critic (TorchRL SACLoss) as in Sections IV-D and VI-A and the authors' code."""
 
@@ -356,15 +405,19 @@ class SACConfig:
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)
         _check(self.buffer_size >= self.batch_size, "sac.buffer_size", "must be >= sac.batch_size", self.buffer_size)
+        ends = REASONS[1:]
+        reasons = self.terminal_reasons.split(",") if self.terminal_reasons else []
+        _check(all(r in ends for r in reasons), "sac.terminal_reasons",
+               f"must be a comma list of {', '.join(ends)}", self.terminal_reasons)
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
                "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
 
 
-@dataclass(frozen=True)
+@section("train")
 class TrainConfig:
     """A training run: budget, evaluation, checkpoints, workers."""
 
-    method: str = F("ours", "'ours' (SAC outputs z for the MPC) or 'vanilla-rl' (SAC outputs (a, delta))")
+    method: Trainable = F("ours", "'ours' (SAC outputs z for the MPC) or 'vanilla-rl' (SAC outputs (a, delta))")
     total_steps: int = F(35_000, "environment steps to collect [steps]")
     seed: int = F(0, "seed of networks, exploration and training episodes")
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
@@ -377,7 +430,6 @@ class TrainConfig:
     stop_at_success: float = F(1.01, "stop early once a periodic evaluation reaches this success rate [-]")
 
     def __post_init__(self) -> None:
-        _check(self.method in TRAINABLE, "train.method", f"must be one of {TRAINABLE}", self.method)
         _check(self.total_steps >= 1, "train.total_steps", "must be >= 1", self.total_steps)
         _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
         _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
@@ -385,7 +437,7 @@ class TrainConfig:
                "eval_every and checkpoint_every must be >= 1", (self.eval_every, self.checkpoint_every))
 
 
-@dataclass(frozen=True)
+@section("eval")
 class EvalConfig:
     """Evaluation and comparison trials."""
 
@@ -420,7 +472,7 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
-@dataclass(frozen=True)
+@section("")
 class Config:
     """The whole tree. ``mpc.dt_s`` and ``mpc.ego`` are derived from ``env`` (defined once)."""
 

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from latent_mpc.cli import build_parser, main
-from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RoadConfig, TrafficConfig,
+from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RoadConfig, SACConfig, TrafficConfig,
                                replace_path)
 
 
@@ -52,3 +52,70 @@ def test_cli_help_documents_every_field_with_units(capsys):
 def test_cli_rejects_bad_value_before_sumo(capsys):
     assert main(["rollout", "--road.lanes", "0", "--out", "/nonexistent/never-created"]) == 2
     assert "road.lanes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("make, field", [
+    (lambda: RoadConfig(lanes=2.5), "road.lanes"),  # types are checked in the tree, not only by the CLI parser
+    (lambda: EgoConfig(length_m="4.7"), "ego.length_m"),
+    (lambda: MPCConfig(q_x=(1.0, 2.0)), "mpc.q_x"),
+    (lambda: MPCConfig(warm_start=1), "mpc.warm_start"),
+    (lambda: MPCConfig(backend="sqp"), "mpc.backend"),
+    (lambda: SACConfig(terminal_reasons="colision"), "sac.terminal_reasons"),
+    (lambda: MPCConfig(solver="authors", q_du=(0.5, 0.5)), "mpc.q_u"),  # the preset fixes its weights
+])
+def test_wrong_types_typos_and_ignored_settings_are_refused(make, field):
+    with pytest.raises(ConfigError, match=f"^{field}:"):
+        make()
+
+
+def test_numbers_are_coerced_and_lists_become_tuples():
+    assert RoadConfig(circumference_m=600).circumference_m == 600.0
+    assert isinstance(MPCConfig(q_u=[2, 3]).q_u, tuple) and MPCConfig(q_u=[2, 3]).q_u == (2.0, 3.0)
+
+
+def _eval_cfg(argv):
+    from latent_mpc.cli import _eval_config
+
+    return _eval_config(build_parser().parse_args(argv))
+
+
+def test_shortcuts_apply_only_when_given_and_never_contradict():
+    assert _eval_cfg(["compare"]).env.traffic.mode == "simplified"  # the command's own default (Table I)
+    assert _eval_cfg(["compare", "--traffic.mode", "full"]).env.traffic.mode == "full"
+    assert _eval_cfg(["compare", "--traffic", "full"]).env.traffic.mode == "full"
+    assert _eval_cfg(["compare", "--trials", "7"]).eval.trials == 7
+    with pytest.raises(ConfigError, match="^env.traffic.mode:"):
+        _eval_cfg(["compare", "--traffic", "simplified", "--traffic.mode", "full"])
+    with pytest.raises(ConfigError, match="^eval.trials:"):
+        _eval_cfg(["compare", "--trials", "7", "--eval.trials", "8"])
+
+
+def test_cli_exits_2_on_typos_and_lists_choices(capsys):
+    assert main(["compare", "--trials", "1", "--sac.terminal-reasons", "colision"]) == 2
+    assert "sac.terminal_reasons" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--mpc.solver", "fst"])
+    assert exc.value.code == 2 and "paper" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["compare", "--help"])
+    assert "{paper,fast,authors}" in capsys.readouterr().out
+
+
+def test_stored_configs_are_loaded_strictly(tmp_path):
+    import json
+
+    from latent_mpc.config import to_dict
+    from latent_mpc.harness.train import stored_config
+
+    d = to_dict(Config())
+    (tmp_path / "config.json").write_text(json.dumps(d))
+    assert stored_config(tmp_path) == Config()
+    d["mpc"]["actuate_suboptimal"] = True  # a key this version does not know is never dropped silently
+    (tmp_path / "config.json").write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="^mpc.actuate_suboptimal: unknown field"):
+        stored_config(tmp_path)
+    d = to_dict(Config())
+    d["env"]["road"]["lanes"] = 2.5
+    (tmp_path / "config.json").write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="^road.lanes:"):
+        stored_config(tmp_path)

@@ -54,7 +54,7 @@ def test_training_writes_a_self_describing_run(vanilla_run):
 
 def test_resume_continues_exactly_like_an_uninterrupted_run(vanilla_run, tmp_path):
     half = train(tiny(**{"train.total_steps": 80}), tmp_path / "half")
-    resumed = train(tiny(), resume=half)
+    resumed = train(resume=half, total_steps=TINY["train.total_steps"])
     a, b = params(vanilla_run), params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
     ck_a = checkpoint.load(checkpoint.latest(vanilla_run / "checkpoints"))[1]
@@ -114,14 +114,14 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_pat
         load_policy(run / "policy.pt", "ours", 77, Config(), paper_box)
 
 
-def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, capsys):
+def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
     from latent_mpc.harness import train as T
 
     monkeypatch.setenv(T.FAULT_STEP_ENV, "25")
     monkeypatch.setenv(T.FAULT_MARKER_ENV, str(tmp_path / "killed"))
     run = train(tiny(**{"train.workers": 2, "train.total_steps": 240}), tmp_path / "par")
     assert (tmp_path / "killed").exists()
-    assert "worker died" in capsys.readouterr().out
+    assert "collection worker died" in caplog.text
     assert (run / "policy.pt").exists()
     import pandas as pd
 

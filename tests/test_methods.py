@@ -85,17 +85,22 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     assert "| ours |" in (out / "table.md").read_text()
 
 
-def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch):
+def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch, caplog):
+    """Three 5-trial jobs on 2 workers; the worker dies in the last job, after others finished."""
+    import re
+
     from latent_mpc.harness import compare as C
 
-    monkeypatch.setenv(C.FAULT_SEED_ENV, "7")
+    monkeypatch.setenv(C.FAULT_SEED_ENV, "16")  # trial 11 of 12: the third job
     monkeypatch.setenv(C.FAULT_MARKER_ENV, str(tmp_path / "killed"))
     out = tmp_path / "cmp"
-    assert main(["compare", "--episode.max-steps", "20", "--trials", "4", "--seed", "5", "--workers", "2",
+    assert main(["compare", "--episode.max-steps", "20", "--trials", "12", "--seed", "5", "--workers", "2",
                  "--methods", "vanilla-rl", "--policy-vanilla", str(policies[1]), "--out", str(out)]) == 0
     assert (tmp_path / "killed").exists()
+    kept = re.search(r"\((\d+) finished job\(s\) kept\)", caplog.text)
+    assert kept and int(kept.group(1)) >= 1  # finished jobs survived the broken pool
     ep = pd.read_csv(out / "episodes.csv")
-    assert sorted(ep.seed) == [5, 6, 7, 8]
+    assert sorted(ep.seed) == list(range(5, 17))
 
 
 def test_noise_and_transfer_commands(policies, tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import json
+import logging
 import multiprocessing as mp
 import os
 from pathlib import Path
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from latent_mpc.atomic import replacing, write_text
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
@@ -26,6 +28,8 @@ from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controlle
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
 from latent_mpc.harness.stats import wilson
+
+log = logging.getLogger(__name__)
 
 POLICY_DIR = REPO / "policies"
 CHUNK = 5  # trials per worker job
@@ -128,8 +132,8 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
                                         note=jobs[k][0])
                 except cf.process.BrokenProcessPool as exc:
                     restarts += 1
-                    print(f"[{label}] a worker process died ({exc}); {len(pending)} unfinished job(s) are run again "
-                          f"in a new pool ({len(results)} finished job(s) kept)", flush=True)
+                    log.warning(f"[{label}] a worker process died ({exc}); {len(pending)} unfinished job(s) are run "
+                                f"again in a new pool ({len(results)} finished job(s) kept)")
                     if restarts > 5:
                         raise RuntimeError(f"worker processes keep dying ({restarts} restarts); giving up with "
                                            f"{len(results)} of {len(jobs)} jobs finished") from exc
@@ -169,14 +173,18 @@ def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
 
 
 def _write(run: Path, rows, steps, veh, table: pd.DataFrame, extra: dict) -> None:
-    pd.DataFrame(rows).drop(columns="solve_times").to_csv(run / "episodes.csv", index=False)
-    table.to_csv(run / "table.csv", index=False)
+    with replacing(run / "episodes.csv") as tmp:
+        pd.DataFrame(rows).drop(columns="solve_times").to_csv(tmp, index=False)
+    with replacing(run / "table.csv") as tmp:
+        table.to_csv(tmp, index=False)
     if steps:
-        pd.concat(steps, ignore_index=True).to_parquet(run / "steps.parquet", index=False)
-        pd.concat(veh, ignore_index=True).to_parquet(run / "vehicles.parquet", index=False)
+        with replacing(run / "steps.parquet") as tmp:
+            pd.concat(steps, ignore_index=True).to_parquet(tmp, index=False)
+        with replacing(run / "vehicles.parquet") as tmp:
+            pd.concat(veh, ignore_index=True).to_parquet(tmp, index=False)
     info = json.loads((run / "run.json").read_text())
     info.update(extra)
-    (run / "run.json").write_text(json.dumps(info, indent=2, default=str))
+    write_text(run / "run.json", json.dumps(info, indent=2, default=str))
 
 
 def _pct(v: float) -> str:
@@ -216,7 +224,7 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
     rows, steps, veh, restarts = evaluate_methods(cfg, methods, policies, "compare")
     table = summarize(rows, cfg.eval.seed)
     _write(run, rows, steps, veh, table, {"worker_restarts": restarts})
-    (run / "table.md").write_text(format_table(table) + "\n")
+    write_text(run / "table.md", format_table(table) + "\n")
     return run
 
 

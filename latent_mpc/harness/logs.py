@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from latent_mpc.atomic import replacing
 from latent_mpc.sim import ORACLE_COLUMNS, REWARD_TERMS
 
 _O = {name: i for i, name in enumerate(ORACLE_COLUMNS)}
@@ -56,8 +57,10 @@ class EpisodeLogger:
         """Write ``<prefix>steps.parquet`` and ``<prefix>vehicles.parquet``."""
         out_dir.mkdir(parents=True, exist_ok=True)
         steps, veh = out_dir / f"{prefix}steps.parquet", out_dir / f"{prefix}vehicles.parquet"
-        pd.DataFrame(self.steps).to_parquet(steps, index=False)
-        pd.DataFrame(self.vehicles).to_parquet(veh, index=False)
+        with replacing(steps) as tmp:
+            pd.DataFrame(self.steps).to_parquet(tmp, index=False)
+        with replacing(veh) as tmp:
+            pd.DataFrame(self.vehicles).to_parquet(tmp, index=False)
         return steps, veh
 
 

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from baselines.oracle_mpc import hard_mpc, soft_mpc
+from latent_mpc.atomic import replacing, write_text
 from baselines.vanilla_rl import ControlGuard
 from latent_mpc.config import METHODS, Config, DecisionRanges, MPCConfig, replace_path
 from latent_mpc.harness.latent_env import LatentMPCEnv
@@ -98,9 +99,11 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers,
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(blob, path)
-    side = {"sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "method": method, **meta}
-    path.with_suffix(".json").write_text(json.dumps(side, indent=2, default=str))
+    with replacing(path) as tmp:
+        torch.save(blob, tmp)
+        digest = hashlib.sha256(tmp.read_bytes()).hexdigest()
+    write_text(path.with_suffix(".json"), json.dumps({"sha256": digest, "method": method, **meta}, indent=2,
+                                                     default=str))
     return path
 
 
@@ -115,7 +118,8 @@ def ship_policy(run: str | Path, which: str = "policy") -> Path:
     blob = torch.load(src, weights_only=False)
     dst = REPO / "policies" / f"{blob['method']}.pt"
     dst.parent.mkdir(exist_ok=True)
-    shutil.copy(src, dst)
+    with replacing(dst) as tmp:
+        shutil.copy(src, tmp)
     info = json.loads((run / "run.json").read_text())
     evals = (run / "evals.csv").read_text() if (run / "evals.csv").exists() else ""
     side = {"sha256": hashlib.sha256(dst.read_bytes()).hexdigest(), "method": blob["method"], "source_run": str(run),
@@ -123,7 +127,7 @@ def ship_policy(run: str | Path, which: str = "policy") -> Path:
             "git_revision": info.get("git_revision"), "packages": info.get("packages"),
             "training": json.loads(src.with_suffix(".json").read_text()),
             "evals_csv": evals, "config": json.loads((run / "config.json").read_text())}
-    dst.with_suffix(".json").write_text(json.dumps(side, indent=2, default=str))
+    write_text(dst.with_suffix(".json"), json.dumps(side, indent=2, default=str))
     return dst
 
 
@@ -168,6 +172,9 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
     """Load and check a policy file for ``method``, observation size and (given) action box; PolicyError otherwise."""
     path = Path(path)
     blob = _read_policy(path, method)
+    missing = {"obs_dim", "action_low", "action_high", "hidden", "layers", "actor", "norm"} - set(blob)
+    if missing:
+        raise PolicyError(f"{path} lacks {', '.join(sorted(missing))} (not a complete {POLICY_FORMAT} file)")
     if blob["obs_dim"] != obs_dim:
         raise PolicyError(f"{path} expects observations of size {blob['obs_dim']}, the environment gives {obs_dim} "
                           "(different lidar.beams?)")
@@ -179,6 +186,9 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
 
     sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"])
     agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)
-    agent.actor.load_state_dict(blob["actor"])
-    agent.norm.load_state_dict(blob["norm"])
+    try:
+        agent.actor.load_state_dict(blob["actor"])
+        agent.norm.load_state_dict(blob["norm"])
+    except (RuntimeError, KeyError, TypeError, ValueError) as exc:  # shapes or names that do not fit
+        raise PolicyError(f"{path} holds weights that do not fit its own sizes: {exc}") from exc
     return agent

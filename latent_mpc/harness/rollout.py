@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from latent_mpc.atomic import replacing
 from latent_mpc.config import Config
 from latent_mpc.harness.episodes import run_episode
 from latent_mpc.harness.logs import EpisodeLogger
@@ -42,7 +43,8 @@ def rollout(cfg: Config, controller: str, episodes: int, seed: int, out: str | P
             rows.append(run_episode(env, ctl, seed + i, i, logger))
             progress.update(1, steps=rows[-1]["steps"], note=rows[-1]["reason"])
         logger.write(run)
-        pd.DataFrame(rows).drop(columns="solve_times").to_csv(run / "episodes.csv", index=False)
+        with replacing(run / "episodes.csv") as tmp:
+            pd.DataFrame(rows).drop(columns="solve_times").to_csv(tmp, index=False)
     finally:
         env.close()
     return run

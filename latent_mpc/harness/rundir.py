@@ -11,6 +11,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from latent_mpc.atomic import write_text
 from latent_mpc.config import to_dict
 
 REPO = Path(__file__).resolve().parents[2]
@@ -52,8 +53,8 @@ def new_run_dir(kind: str, seed: int, out: str | Path | None = None) -> Path:
 
 def write_run_info(path: Path, cfg: Any, seed: int, extra: dict[str, Any] | None = None) -> None:
     """config.json (the resolved config) and run.json (seed, command, revision, versions, time)."""
-    (path / "config.json").write_text(json.dumps(to_dict(cfg), indent=2, default=str))
+    write_text(path / "config.json", json.dumps(to_dict(cfg), indent=2, default=str))
     info = {"seed": seed, "command": sys.argv, "git_revision": git_revision(), "packages": package_versions(),
             "platform": platform.platform(), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     info.update(extra or {})
-    (path / "run.json").write_text(json.dumps(info, indent=2, default=str))
+    write_text(path / "run.json", json.dumps(info, indent=2, default=str))

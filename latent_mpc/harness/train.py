@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from latent_mpc.atomic import replacing
 from latent_mpc.config import Config, replace_path
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.methods import PolicyController, method_env, save_policy
@@ -34,6 +35,7 @@ from latent_mpc.sim import RingRoadEnv
 
 log = logging.getLogger(__name__)
 WORKER_ERRORS = (EOFError, BrokenPipeError, ConnectionResetError, RuntimeError)
+MAX_WORKER_RESTARTS = 5  # like compare's pool: more deaths than this in one run end it with an error
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -53,6 +55,18 @@ class CsvLog:
     def write(self, row: dict) -> None:
         with open(self.path, "a", newline="") as f:
             csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
+
+    def keep(self, wanted) -> int:
+        """Atomically drop the rows for which ``wanted(row)`` is false, and any row a kill cut short
+        (a resume rewinds the log to its checkpoint); returns how many rows were dropped."""
+        with open(self.path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        good = [r for r in rows if None not in r and None not in r.values() and wanted(r)]
+        with replacing(self.path) as tmp, open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, self.fields)
+            w.writeheader()
+            w.writerows(good)
+        return len(rows) - len(good)
 
 
 METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision", "timeout", "off_road", "steps",
@@ -144,11 +158,14 @@ class _Collector:
         try:
             nxt, r, term, trunc, info = self.vec.step(actions)
         except WORKER_ERRORS as exc:
-            log.error("a collection worker died (%s: %s); restarting %d workers", type(exc).__name__, exc,
+            log.error("[train] a collection worker died (%s: %s); restarting %d workers", type(exc).__name__, exc,
                       self.workers)
-            print(f"[train] worker died ({type(exc).__name__}: {exc}); restarting the worker pool", flush=True)
             self.close()
             self.restarts += 1
+            if self.restarts > MAX_WORKER_RESTARTS:
+                raise RuntimeError(f"collection workers keep dying ({self.restarts} restarts, last: "
+                                   f"{type(exc).__name__}: {exc}); giving up at episode {self.episode}. The last "
+                                   "checkpoint is kept: fix the cause and continue with --resume") from exc
             self._start_vec()
             return None
         done = term | trunc
@@ -186,8 +203,9 @@ class _Collector:
         if self.vec is not None:
             try:
                 self.vec.close(terminate=True)
-            except Exception:  # a pool with a dead worker may fail to close cleanly; it is discarded anyway
-                pass
+            except Exception as exc:  # a pool with a dead worker may fail to close cleanly; it is discarded anyway
+                log.warning("closing the collection worker pool failed (%s: %s); it is discarded", type(exc).__name__,
+                            exc)
             self.vec = None
 
 
@@ -224,22 +242,27 @@ class _EnvFactory:
         return _make_method_env(self.cfg)
 
 
-def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None = None) -> Path:
-    """Train; returns the run directory. ``resume`` continues a run from its newest verified checkpoint."""
-    tc = cfg.train
-    torch.set_num_threads(tc.threads)
+def train(cfg: Config | None = None, out: str | Path | None = None, resume: str | Path | None = None,
+          total_steps: int | None = None) -> Path:
+    """Train ``cfg`` into ``out``, or continue the run ``resume`` from its newest verified checkpoint.
+
+    A resumed run uses the configuration stored with it; ``total_steps`` (given explicitly) is the
+    one setting it may change, and the change is printed.
+    """
     if resume:
         run = Path(resume)
         ck = checkpoint.latest(run / "checkpoints")  # raises CheckpointError naming the files
-        saved = json.loads((run / "config.json").read_text())
-        print(f"[train] --resume uses the configuration stored in {run}/config.json (total_steps may be "
-              "raised)", flush=True)
-        from latent_mpc.cliargs import build
-
-        total = cfg.train.total_steps  # the one setting a resume may change: extend the budget
-        cfg = replace_path(_config_from_dict(saved, build), "train.total_steps", total)
-        tc = cfg.train
-    else:
+        cfg = stored_config(run)
+        log.info(f"[train] --resume uses the configuration stored in {run}/config.json")
+        if total_steps is not None and total_steps != cfg.train.total_steps:
+            log.info(f"[train] the budget changes from {cfg.train.total_steps} to {total_steps} env steps "
+                     "(--train.total-steps)")
+            cfg = replace_path(cfg, "train.total_steps", total_steps)
+    elif cfg is None:
+        raise ValueError("train() needs a config, or a run directory to resume")
+    tc = cfg.train
+    torch.set_num_threads(tc.threads)
+    if not resume:
         run = new_run_dir(f"train-{tc.method}", tc.seed, out)
         write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
     factory = _EnvFactory(cfg)
@@ -260,9 +283,14 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
         torch.set_rng_state(parts["rng"]["torch"])
         step, collector.episode, wall0 = meta["step"], meta["episode"], meta["wall_s"]
         next_eval, next_ckpt, best = meta["next_eval"], meta["next_ckpt"], meta.get("best_success", -1.0)
-        print(f"[train] resumed {run} at step {step} (episode {collector.episode}) from {ck.name}", flush=True)
+        log.info(f"[train] resumed {run} at step {step} (episode {collector.episode}) from {ck.name}")
     metrics = CsvLog(run / "metrics.csv", METRICS)
     evals = CsvLog(run / "evals.csv", EVALS)
+    if resume:  # rows written after the checkpoint are collected again: drop them
+        dropped = metrics.keep(lambda r: int(r["episode"]) < collector.episode)
+        dropped += evals.keep(lambda r: int(r["step"]) <= step)
+        if dropped:
+            log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
     progress = Progress(tc.total_steps, "train steps", every_s=5.0)
     progress.done = step
     t_start = time.perf_counter() - wall0
@@ -314,9 +342,9 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
                 res = evaluate(env_e, agent, eval_seeds)
                 res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
                 evals.write(res)
-                print(f"[eval] step {step}: success {res['success_rate']:.0%} collision {res['collision_rate']:.0%} "
-                      f"timeout {res['timeout_rate']:.0%} speed {res['mean_speed_mps']:.2f} m/s "
-                      f"wall {res['wall_s']:.0f}s", flush=True)
+                log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
+                         f"{res['collision_rate']:.0%} timeout {res['timeout_rate']:.0%} speed "
+                         f"{res['mean_speed_mps']:.2f} m/s wall {res['wall_s']:.0f}s")
                 next_eval += tc.eval_every
                 if res["success_rate"] > best:
                     best = res["success_rate"]
@@ -325,7 +353,7 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
                 if collector.workers == 1:
                     collector.obs = None
                 if res["success_rate"] >= tc.stop_at_success:
-                    print(f"[train] stopping early: evaluation success {res['success_rate']:.0%}", flush=True)
+                    log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
                     break
             if step >= next_ckpt:
                 next_ckpt += tc.checkpoint_every
@@ -350,8 +378,14 @@ def _checkpoint(run, agent, rng, step, episode, wall, next_eval, next_ckpt, best
     checkpoint.save(run / "checkpoints", step, parts, meta, keep)
 
 
-def _config_from_dict(d: dict, build) -> Config:
-    """Rebuild a Config from its to_dict form (tuples come back from JSON lists)."""
+def stored_config(run: Path) -> Config:
+    """The Config a run directory was made with (its config.json); unknown or invalid keys are a ConfigError."""
+    from latent_mpc.cliargs import build
+
+    try:
+        d = json.loads((run / "config.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise checkpoint.CheckpointError(f"{run / 'config.json'} is missing or unreadable: {exc}") from exc
     flat: dict = {}
 
     def walk(prefix: str, node: dict) -> None:

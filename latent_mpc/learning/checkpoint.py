@@ -1,8 +1,8 @@
 """Rotating checkpoints with a sha256 manifest verified before anything is loaded.
 
 A checkpoint is a directory ``step_<n>/`` of torch files plus ``meta.json`` and ``manifest.json``
-(one sha256 per file). It is written under a temporary name and renamed when complete, so a run
-killed mid-write leaves no half checkpoint under a real name. torch.load does not notice a
+(one sha256 per file). It is written under a temporary name, flushed to disk (fsync) and renamed
+when complete, so a run killed mid-write leaves no half checkpoint under a real name. torch.load does not notice a
 truncated or bit-flipped file by itself: the manifest does.
 """
 
@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+
+from latent_mpc.atomic import fsync_dir, fsync_file, pause_if_asked
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +46,13 @@ def save(root: Path, step: int, parts: dict[str, Any], meta: dict[str, Any], kee
     (tmp / "meta.json").write_text(json.dumps(meta, indent=2, default=str))
     manifest = {p.name: _sha256(p) for p in sorted(tmp.iterdir())}
     (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    for p in tmp.iterdir():
+        fsync_file(p)
+    fsync_dir(tmp)
+    pause_if_asked("checkpoint", root)  # fault injection: a test kills the run here
     shutil.rmtree(final, ignore_errors=True)
     tmp.rename(final)
+    fsync_dir(root)
     for old in sorted(root.glob("step_*"))[:-keep]:
         shutil.rmtree(old)
     return final

@@ -10,7 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from latent_mpc.config import EnvConfig, participant_types
+from latent_mpc.config import REASONS, EnvConfig, participant_types
 from latent_mpc.sim.geometry import box_corners, boxes_overlap, footprint_lateral_extent, to_frenet, to_global
 from latent_mpc.sim.lidar import Lidar
 from latent_mpc.sim.network import load_road, preflight, ring_net
@@ -21,7 +21,6 @@ from latent_mpc.sim.vehicle import bicycle_step, effective_control
 ENV_ID = "latent_mpc/RingRoad-v0"
 #: Columns of ``info['oracle']``: centerline-frame pose, global centre pose, speed, size, lane.
 ORACLE_COLUMNS = ("x", "y", "psi", "X", "Y", "yaw", "speed", "length", "width", "lane")
-REASONS = ("running", "success", "collision", "off_road", "timeout", "ego_lost")
 REWARD_TERMS = ("forward", "speed", "coll", "road", "steer", "time")
 
 
@@ -138,7 +137,10 @@ class RingRoadEnv(gym.Env):
         """Apply (a, delta), advance ego and SUMO one step, return (obs, reward, terminated, truncated, info)."""
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        act = np.asarray(action, dtype=float).reshape(-1)
+        try:
+            act = np.asarray(action, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            act = np.full(0, np.nan)
         if act.shape != (2,) or not np.all(np.isfinite(act)):
             raise ValueError(f"action must be 2 finite numbers (a [m/s^2], delta [rad]), got {action!r}")
         low, high = self.action_space.low.astype(float), self.action_space.high.astype(float)
