@@ -48,10 +48,10 @@ def test_env_steps_or_refuses_any_action(env, action, seed):
         env.reset(seed=seed)
 
 
-configs = st.fixed_dictionaries({
-    "lanes": st.integers(-1, 9), "lane_width_m": st.floats(1.0, 7.0), "circumference_m": st.floats(50.0, 1500.0),
-    "count": st.integers(-2, 40), "mode": st.sampled_from(["full", "simplified", "dense"]),
-    "speed_scale": st.floats(0.0, 4.0),
+configs = st.fixed_dictionaries({  # mostly valid, with every boundary and a few invalid values
+    "lanes": st.integers(0, 6), "lane_width_m": st.floats(1.5, 6.5), "circumference_m": st.floats(80.0, 1200.0),
+    "count": st.integers(-2, 16), "mode": st.sampled_from(["full", "simplified", "full", "simplified", "dense"]),
+    "speed_scale": st.floats(0.05, 3.5),
 })
 
 

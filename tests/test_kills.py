@@ -60,7 +60,11 @@ def test_train_killed_with_sigkill_resumes_from_its_checkpoint(tmp_path, workers
     assert killed_at - resumed_from <= CKPT_EVERY + MAX_STEPS * workers  # at most one interval (+ an episode)
     m = pd.read_csv(run / "metrics.csv")
     assert m.episode.tolist() == list(range(len(m)))  # no duplicated, no missing episode
-    assert m.step.is_monotonic_increasing and m.step.iloc[-1] >= 500
+    assert m.step.is_monotonic_increasing
+    from latent_mpc.learning import checkpoint
+
+    final = json.loads((checkpoint.latest(run / "checkpoints") / "meta.json").read_text())
+    assert final["step"] >= 500 and final["episode"] == len(m)  # the budget was reached; every episode logged
     assert "budget changes" not in out  # the stored budget (500) was kept
     assert (run / "policy.pt").exists()
 
@@ -99,7 +103,7 @@ def test_a_kill_inside_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
     assert len(done) == 1 and list((run / "checkpoints").glob(".tmp_step_*"))  # the second one never landed
     from latent_mpc.learning import checkpoint
 
-    assert checkpoint.latest(run / "checkpoints") == done[0]
+    assert checkpoint.latest(run / "checkpoints") == done[0]  # the previous checkpoint is intact
     meta = json.loads((done[0] / "meta.json").read_text())
     res = _cli("train", "--resume", str(run))
     out, _ = res.communicate(timeout=600)

@@ -9,6 +9,7 @@ never may be. ``benchmarks/soak.py`` runs the long version; a test runs a short 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import threading
@@ -33,29 +34,46 @@ def resources() -> dict[str, float]:
             "tmp_entries": len(os.listdir(tempfile.gettempdir()))}
 
 
+@contextlib.contextmanager
+def private_tempdir():
+    """Point ``tempfile`` (and child processes, via TMPDIR) at a fresh directory, so what is left counts."""
+    old_env, old_dir = os.environ.get("TMPDIR"), tempfile.tempdir
+    with tempfile.TemporaryDirectory(prefix="latent-mpc-soak-") as d:
+        os.environ["TMPDIR"], tempfile.tempdir = d, d
+        try:
+            yield d
+        finally:
+            tempfile.tempdir = old_dir
+            if old_env is None:
+                os.environ.pop("TMPDIR", None)
+            else:
+                os.environ["TMPDIR"] = old_env
+
+
 def soak(cfg: Config, episodes: int, policies: dict[str, str | None], seed: int = 0, progress=None) -> pd.DataFrame:
     """Run ``episodes`` episodes (method = i mod 4, traffic mode switching every 4): one row each."""
     rows = []
     t0 = time.perf_counter()
-    try:
-        for i in range(episodes):
-            method = METHODS[i % len(METHODS)]
-            mode = TRAFFIC_MODES[(i // len(METHODS)) % len(TRAFFIC_MODES)]
-            c = replace_path(cfg, "env.traffic.mode", mode)
-            ep, steps, _ = run_trials(c, method, policies.get(method), [seed + i], i, log_steps=True)
-            r = ep[0]
-            bad = [col for col in ALWAYS_FINITE if col in steps and not np.all(np.isfinite(steps[col]))]
-            rows.append({"episode": i, "method": method, "traffic": mode, "reason": r["reason"],
-                         "steps": r["steps"], "return": r["return"], "fallbacks": r["fallbacks"],
-                         "converged_pct": r["converged_pct"], "ego_lost": r["ego_lost"],
-                         "nan_columns": ",".join(bad), "nan_in_summary": not np.isfinite(r["return"]),
-                         "wall_s": time.perf_counter() - t0, **resources()})
-            if progress is not None:
-                progress.update(1, steps=r["steps"], note=f"{method} {mode} rss {rows[-1]['rss_mb']:.0f} MB")
-    finally:
-        if "env" in _WORKER:
-            _WORKER.pop("env").close()
-            _WORKER.pop("key")
+    with private_tempdir():
+        try:
+            for i in range(episodes):
+                method = METHODS[i % len(METHODS)]
+                mode = TRAFFIC_MODES[(i // len(METHODS)) % len(TRAFFIC_MODES)]
+                c = replace_path(cfg, "env.traffic.mode", mode)
+                ep, steps, _ = run_trials(c, method, policies.get(method), [seed + i], i, log_steps=True)
+                r = ep[0]
+                bad = [col for col in ALWAYS_FINITE if col in steps and not np.all(np.isfinite(steps[col]))]
+                rows.append({"episode": i, "method": method, "traffic": mode, "reason": r["reason"],
+                             "steps": r["steps"], "return": r["return"], "fallbacks": r["fallbacks"],
+                             "converged_pct": r["converged_pct"], "ego_lost": r["ego_lost"],
+                             "nan_columns": ",".join(bad), "nan_in_summary": not np.isfinite(r["return"]),
+                             "wall_s": time.perf_counter() - t0, **resources()})
+                if progress is not None:
+                    progress.update(1, steps=r["steps"], note=f"{method} {mode} rss {rows[-1]['rss_mb']:.0f} MB")
+        finally:
+            if "env" in _WORKER:
+                _WORKER.pop("env").close()
+                _WORKER.pop("key")
     return pd.DataFrame(rows)
 
 

@@ -101,7 +101,10 @@ def ring_net(road: RoadConfig) -> Path:
             raise NetError(f"road.net_file: {path} does not exist")
         return path
     net = NETS_DIR / f"{ring_stem(road)}.net.xml"
-    return net if net.exists() else build_ring(road)
+    if net.exists():  # a ring shipped in sumo_nets/
+        return net
+    cached = NETS_DIR / "cache" / net.name  # other rings are built on demand, outside version control
+    return cached if cached.exists() else build_ring(road, cached.parent)
 
 
 def preflight(net: Path, routes: Path | None = None, timeout_s: float = 60.0) -> None:
