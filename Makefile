@@ -9,7 +9,7 @@ TRIALS ?= 100
 WORKERS ?= 2
 ARGS   ?=
 
-.PHONY: setup test demo compare train nets benchmark notebooks noise transfer clean
+.PHONY: setup test demo compare train nets benchmark notebooks noise transfer clean soak examples
 
 setup: $(STAMP)
 
@@ -74,3 +74,7 @@ examples: setup
 # Execute the notebooks against the newest real runs under runs/ (falls back to the examples).
 notebooks: setup
 	cd analysis && for nb in 0*.ipynb; do ../$(BIN)/jupyter-execute --inplace $$nb || exit 1; done
+
+# Soak: 1,000 episodes in one process, all methods and both traffic modes (figures and RSS plot).
+soak: setup
+	$(BIN)/python benchmarks/soak.py --episodes 1000 --out analysis/results/soak $(ARGS)

@@ -174,3 +174,26 @@ def test_wrong_format_method_or_size_raise_policy_error(policy_file, tmp_path):
         torch.save(blob, p)
         with pytest.raises(PolicyError):
             load_policy(p, "vanilla-rl", 77, cfg)
+
+
+@fuzz(30)
+@given(victim=st.sampled_from(["parts.pt", "meta.json", "manifest.json"]), which=st.sampled_from([0, 1]),
+       cut=st.floats(0.0, 1.0), flip=st.tuples(st.floats(0.0, 1.0), st.integers(1, 255)))
+def test_damaged_checkpoints_fall_back_or_raise_checkpoint_error(tmp_path_factory, victim, which, cut, flip):
+    from latent_mpc.learning import checkpoint
+
+    root = tmp_path_factory.mktemp("ck")
+    for step in (1, 2):
+        checkpoint.save(root, step, {"parts": {"w": torch.arange(1000.0) * step}}, {"step": step}, keep=3)
+    target = sorted(root.glob("step_*"))[which] / victim
+    data = bytearray(target.read_bytes())
+    data = data[: int(len(data) * cut)] if cut < 1.0 else data
+    if data:
+        data[min(int(flip[0] * len(data)), len(data) - 1)] ^= flip[1]
+    target.write_bytes(bytes(data))
+    try:
+        ck = checkpoint.latest(root)
+    except checkpoint.CheckpointError:
+        return
+    parts, meta = checkpoint.load(ck)  # whatever verifies loads
+    assert torch.equal(parts["parts"]["w"], torch.arange(1000.0) * meta["step"])

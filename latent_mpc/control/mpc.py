@@ -209,6 +209,11 @@ class _Planner:
         self._traj = ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T])
         self._cost = ca.Function("cost", [wv, pv], [cost])
         self._F = F
+        x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        xn = F(x, u)  # the model step with the speed kept in its bounds, so a roll-out is feasible
+        self._F_clip = ca.Function("F_clip", [x, u], [ca.vertcat(xn[:3], ca.fmin(ca.fmax(xn[3], e.v_min_mps),
+                                                                                 e.v_max_mps))])
+        self._roll = {False: F.mapaccum("roll", N), True: self._F_clip.mapaccum("roll_clip", N)}
 
     def _safety(self, xk, k: int, p_obs, sk, y_max: float):
         """Rows of g for stage k: obstacle clearance (hard: >= 0; soft: + slack >= 0) and soft road bounds."""
@@ -295,9 +300,7 @@ class _Planner:
 
     def model_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """One model step, speed kept inside its bounds (so a roll-out is feasible)."""
-        xn = np.array(self._F(x, u)).reshape(-1)
-        xn[3] = min(max(xn[3], self.cfg.ego.v_min_mps), self.cfg.ego.v_max_mps)
-        return xn
+        return np.array(self._F_clip(x, u)).reshape(-1)
 
     def _guess(self, x0r: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Decision vector of the roll-out of controls U from x0r (slacks zero)."""
@@ -374,10 +377,8 @@ class _Planner:
 
     def _rollout(self, x0: np.ndarray, U: np.ndarray, clip_speed: bool = False) -> np.ndarray:
         """(N+1, 4) states of the control sequence U from x0 under the MPC's own model."""
-        X = [np.asarray(x0, dtype=float)]
-        for k in range(self.N):
-            X.append(self.model_step(X[-1], U[k]) if clip_speed else np.array(self._F(X[-1], U[k])).reshape(-1))
-        return np.array(X)
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        return np.vstack([x0, np.array(self._roll[clip_speed](x0, np.asarray(U, dtype=float).T)).T])
 
     def objective(self, x0, u_prev, x_goal, U: np.ndarray, x_ref=None, q_ref=None) -> float:
         """The objective (mpc_re) of a control sequence U (N, 2) rolled out from x0 (no safety terms)."""
