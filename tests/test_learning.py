@@ -104,6 +104,8 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_pat
 
     m = pd.read_csv(run / "metrics.csv")
     assert m.solve_time_mean_s.notna().all() and (m.updates.iloc[-1] > 0)
+    # the converged MPC under uniformly random, then learned, z: >= 99 % of all solves converged
+    assert (m.converged_pct * m.steps).sum() / m.steps.sum() >= 99.0
     blob = torch.load(run / "policy.pt", weights_only=False)
     assert blob["method"] == "ours" and len(blob["action_low"]) == 8
     cfg = with_policy_ranges(Config(), run / "policy.pt")

@@ -69,11 +69,14 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     assert table.method.tolist() == ["ours", "vanilla-rl", "hard-mpc", "soft-mpc"]
     for col in ("method", "trials", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps",
                 "solve_time_mean_s", "solve_time_median_s", "solve_time_p95_s", "success_ci_low_pct",
-                "success_ci_high_pct"):
+                "success_ci_high_pct", "converged_pct", "fallback_pct"):
         assert col in table.columns
     assert (table.trials == 2).all()
     assert table.set_index("method").loc["vanilla-rl", "solves"] == 0
     assert table.set_index("method").loc["hard-mpc", "solve_time_median_s"] > 0
+    t = table.set_index("method")
+    assert t.loc[["ours", "hard-mpc", "soft-mpc"], "converged_pct"].min() >= 97.0  # the converged MPCs
+    assert np.isnan(t.loc["vanilla-rl", "converged_pct"])
     ep = pd.read_csv(out / "episodes.csv")
     assert len(ep) == 8 and set(ep.seed) == {5, 6}
     steps = pd.read_parquet(out / "steps.parquet")
