@@ -1,17 +1,19 @@
 """MPC solve times and convergence: every preset on the same problems, in one run.
 
-Ours (ReferenceMPC) runs in closed loop (the bicycle model driven by each preset's own first control)
-under the z regimes of ``latent_mpc.control.probe.z_sequence``: ``slow`` (z drifts by ~1 % of its
-range per step from a lane-keeping z), ``jump`` (on 30 % of steps a fresh uniform draw from Table II,
-else a ~5 % move, as a stochastic training policy does) and, for the default preset only,
-``slow-any`` (the slow drift from a uniform draw of the whole box). At every step the same problem is also solved by the ``paper`` preset (cold,
-IPOPT, tol 1e-6), which gives the speed-up and the cost gap (fast - paper) / paper where both converge.
-Hard-/Soft-MPC run in closed loop among constant-speed cars (paper preset: a few steps, it is slow).
+Ours (ReferenceMPC) runs in closed loop (the model driven by each preset's own first control) under
+the z regimes of ``latent_mpc.control.probe.z_sequence``: ``slow`` (z drifts by ~1 % of its range
+per step from a lane-keeping z), ``jump`` (on 30 % of steps a fresh uniform draw from Table II, else
+a ~5 % move, as a stochastic training policy does) and, for the default preset only, ``slow-any``
+(the slow drift from a uniform draw of the whole box). At every step the same problem is also
+solved by the ``paper`` preset (cold, IPOPT, tol 1e-6), which gives the speed-up and the cost gap
+(preset - paper) / paper where both converge. Hard-/Soft-MPC run in closed loop among six
+constant-speed cars (the paper preset for a few steps only: it is slow).
 
 Prints per preset: median and p95 solve time, converged %, mean iterations and starts, cost gap
-(share within +-0.1 %, share at most 0.1 % worse: the problem is nonconvex and a warm-started
-plan often keeps a better local optimum than a cold start finds; mean, max, min) and the speed-up against ``paper`` measured in the same run.
-Run: ``.venv/bin/python benchmarks/mpc_solvers.py [--steps 300] [--seeds 0,1]``.
+(share within +-0.1 %; share at most 0.1 % worse, since the problem is nonconvex and a warm-started
+plan often keeps a better local optimum than a cold start finds; mean, max, min) and the speed-up
+against ``paper`` measured in the same run.
+Run: ``.venv/bin/python benchmarks/mpc_solvers.py [--steps 200] [--seeds 0,1]``.
 """
 
 from __future__ import annotations

@@ -56,8 +56,9 @@ def main() -> None:
     print("growth after warm-up: " + ", ".join(f"{k} {v:.3g}" for k, v in g.items()))
     print(f"fds {df.fds.min()}..{df.fds.max()}, OS threads {df.os_threads.min()}..{df.os_threads.max()}, "
           f"tmp entries {df.tmp_entries.min()}..{df.tmp_entries.max()}")
+    df["success"] = df.reason == "success"
     per = df.groupby(["method", "traffic"]).agg(episodes=("episode", "size"), fallbacks=("fallbacks", "sum"),
-                                                 ego_lost=("ego_lost", "sum"), success=("reason", lambda r: (r == "success").mean()),
+                                                 ego_lost=("ego_lost", "sum"), success=("success", "mean"),
                                                  converged_pct=("converged_pct", "mean"))
     print(per.to_string())
 

@@ -83,8 +83,8 @@ def build(cls: type, overrides: dict[str, Any], base: Any = None, prefix: str = 
         unknown = sorted(k for k in overrides if k not in set(leaf_paths(cls))
                          and not any(k == d or k.startswith(d + ".") for d in DERIVED_FIELDS))
         if unknown:
-            raise ConfigError(f"{unknown[0]}: unknown field of {cls.__name__}"
-                              + (f" (and {len(unknown) - 1} more: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""))
+            more = f" (and {len(unknown) - 1} more: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""
+            raise ConfigError(f"{unknown[0]}: unknown field of {cls.__name__}{more}")
     hints = typing.get_type_hints(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):

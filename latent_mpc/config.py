@@ -252,7 +252,8 @@ class RewardConfig:
 class SumoConfig:
     """Options handed to SUMO."""
 
-    collision_action: Literal["none", "warn", "teleport", "remove"] = F("warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
+    collision_action: Literal["none", "warn", "teleport", "remove"] = F(
+        "warn", "SUMO --collision.action; 'warn' lets getCollisions() report the ego")
     extra_args: str = F("", "further SUMO options, space separated")
     fcd_output: str = F("", "write SUMO fcd-output (sumo-gui replay) here; '{reset}' in the name is replaced by "
                               "the episode's reset count (1, 2, ...) so each episode gets its own file")
@@ -354,7 +355,8 @@ class MPCConfig:
                                "new state (primal only), when it costs less than the cold start")
     all_starts: bool = F(False, "fast solver: solve from the warm and the cold start and keep the better converged "
                                 "optimum (the problem is nonconvex); costs a second solve every step")
-    backend: Literal["fatrop", "ipopt"] = F("fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
+    backend: Literal["fatrop", "ipopt"] = F(
+        "fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
 
     def __post_init__(self) -> None:

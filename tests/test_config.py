@@ -5,8 +5,8 @@ import dataclasses
 import pytest
 
 from latent_mpc.cli import build_parser, main
-from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RoadConfig, SACConfig, TrafficConfig,
-                               replace_path)
+from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RoadConfig, SACConfig,
+                               TrafficConfig, replace_path)
 
 
 @pytest.mark.parametrize("make, field", [

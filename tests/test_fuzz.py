@@ -169,7 +169,8 @@ def test_wrong_format_method_or_size_raise_policy_error(policy_file, tmp_path):
         load_policy(policy_file, "ours", 77, cfg)
     with pytest.raises(PolicyError, match="observations of size"):
         load_policy(policy_file, "vanilla-rl", 50, cfg)
-    for i, blob in enumerate([{"format": "other"}, [1, 2, 3], {"format": "latent-mpc-policy/1", "method": "vanilla-rl"}]):
+    incomplete = {"format": "latent-mpc-policy/1", "method": "vanilla-rl"}
+    for i, blob in enumerate([{"format": "other"}, [1, 2, 3], incomplete]):
         p = tmp_path / f"x{i}.pt"
         torch.save(blob, p)
         with pytest.raises(PolicyError):

@@ -9,11 +9,12 @@ small numbers condition the solver better); solutions are shifted back before th
 Solvers (``MPCConfig.solver``); every preset solves the same problem, they differ in how it is posed:
 - ``paper``: IPOPT, single shooting, cold start, explicit Euler, tol 1e-6 -- the paper's stated
   set-up and the reference every other preset's optimum is compared with.
-- ``fast`` (default): multiple shooting solved by fatrop (structure-exploiting interior point), the
-  objective scaled so that the initial guess costs 100 (the optimum is unchanged; the raw
-  objective is 1e7-4e8), a primal-only start at a normal barrier: the previous controls shifted and rolled out
-  from the new state or, for ours, a z-dependent tracking roll-out when that costs less. A solve that
-  fails is retried once from the other start; one that still fails is reported, never actuated.
+- ``fast`` (default): multiple shooting solved by fatrop (structure-exploiting interior point),
+  the objective scaled so that the initial guess costs 100 (the optimum is unchanged; the raw
+  objective is 1e7-4e8), a primal-only start at a normal barrier: the previous controls shifted
+  and rolled out from the new state or, for ours, a z-dependent tracking roll-out when that costs
+  less. A start that fails is retried once from the other; a solve that still fails is reported,
+  never actuated.
 - ``authors``: the authors' public code: multiple shooting with RK4 (4 sub-steps), IPOPT tol 1e-4,
   max_iter 100, warm start, Q_u = 0.1, Q_du = 1.
 
@@ -270,9 +271,9 @@ class _Planner:
         r_ego = math.hypot(e.length_m / (2 * self.C), e.width_m / 2)  # radius of each covering circle
         for j, i in enumerate(near):
             x, y, psi, v, length, width = obs[i]
-            out[:, j] = [dx[i], y, v * math.cos(psi), v * math.sin(psi),
-                         math.sqrt(2) * length / 2 + r_ego + sc.margin_m, math.sqrt(2) * width / 2 + r_ego + sc.margin_m,
-                         1.0]
+            a_m = math.sqrt(2) * length / 2 + r_ego + sc.margin_m  # semi-axes of the clearance ellipse
+            b_m = math.sqrt(2) * width / 2 + r_ego + sc.margin_m
+            out[:, j] = [dx[i], y, v * math.cos(psi), v * math.sin(psi), a_m, b_m, 1.0]
         return out
 
     def _cold_controls(self, x0r: np.ndarray, x_goal: np.ndarray, ref: np.ndarray, qr: np.ndarray) -> np.ndarray:

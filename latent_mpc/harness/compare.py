@@ -194,7 +194,7 @@ def _pct(v: float) -> str:
 def format_table(table: pd.DataFrame) -> str:
     """Markdown version of Table I."""
     lines = ["| method | oracle | pred. | succ. % [95% CI] | coll. % | time-out % | off-road % (+ lost) | speed m/s | "
-             "solve mean / median / p95 s | converged % | fallback % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "solve mean / median / p95 s | converged % | fallback % |", "|---" * 11 + "|"]
     for _, r in table.iterrows():
         solve = ("-" if np.isnan(r.solve_time_mean_s) else
                  f"{r.solve_time_mean_s:.4f} / {r.solve_time_median_s:.4f} / {r.solve_time_p95_s:.4f}")

@@ -70,7 +70,8 @@ class CsvLog:
 
 
 METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision", "timeout", "off_road", "steps",
-           "mean_speed_mps", "fallbacks", "converged_pct", "fallback_pct", "solve_time_mean_s", "env_steps_per_s", "updates", "updates_per_s",
+           "mean_speed_mps", "fallbacks", "converged_pct", "fallback_pct", "solve_time_mean_s", "env_steps_per_s",
+           "updates", "updates_per_s",
            "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
 EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
          "mean_speed_mps", "mean_return"]
