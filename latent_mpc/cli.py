@@ -7,7 +7,7 @@ import logging
 import sys
 
 from latent_mpc.cliargs import add_config_args, config_from_args, flag
-from latent_mpc.config import Config, ConfigError, replace_path
+from latent_mpc.config import SOLVERS, TRAFFIC_MODES, TRAINABLE, Config, ConfigError, replace_path
 
 #: Shortcut options and the config field each one sets: ``--traffic full`` is ``--traffic.mode full``.
 SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": "mpc.solver", "trials": "eval.trials",
@@ -118,9 +118,9 @@ def _cmd_ship(ns: argparse.Namespace) -> None:
 def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
-    p.add_argument("--traffic", choices=("full", "simplified"), default=None,
+    p.add_argument("--traffic", choices=TRAFFIC_MODES, default=None,
                    help="shortcut for --traffic.mode (default here: simplified, Table I's)")
-    p.add_argument("--solver", choices=("paper", "fast", "authors"), default=None,
+    p.add_argument("--solver", choices=SOLVERS, default=None,
                    help="MPC solver preset, applied to every MPC method alike")
     p.add_argument("--workers", type=int, default=None, help="worker processes (one SUMO each)")
     p.add_argument("--methods", default=methods, help="comma-separated methods")
@@ -139,14 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", default="keep-lane", help="keep-lane | random")
     r.add_argument("--episodes", type=int, default=3, help="number of episodes [-]")
     r.add_argument("--seed", type=int, default=0, dest="rollout_seed", help="seed of the first episode (then +1 each)")
-    r.add_argument("--traffic", choices=("full", "simplified"), help="shortcut for --traffic.mode")
+    r.add_argument("--traffic", choices=TRAFFIC_MODES, help="shortcut for --traffic.mode")
     r.add_argument("--out", default=None, help="run directory (default runs/rollout-...)")
     add_config_args(r, Config)
     r.set_defaults(func=_cmd_rollout)
 
     t = sub.add_parser("train", allow_abbrev=False, help="train ours or vanilla-rl with TorchRL SAC")
-    t.add_argument("--method", choices=("ours", "vanilla-rl"), default=None, help="shortcut for --train.method")
-    t.add_argument("--traffic", choices=("full", "simplified"), help="shortcut for --traffic.mode")
+    t.add_argument("--method", choices=TRAINABLE, default=None, help="shortcut for --train.method")
+    t.add_argument("--traffic", choices=TRAFFIC_MODES, help="shortcut for --traffic.mode")
     t.add_argument("--resume", default=None, help="continue this run directory from its last verified checkpoint")
     t.add_argument("--out", default=None, help="run directory (default runs/train-...)")
     add_config_args(t, Config)

@@ -63,9 +63,11 @@ def section(prefix: str):
     """
     def wrap(cls):
         own = cls.__dict__.get("__post_init__")
+        hints: dict[str, Any] = {}  # resolved on first use (the module's names exist by then), then reused
 
         def __post_init__(self) -> None:
-            hints = typing.get_type_hints(type(self))
+            if not hints:
+                hints.update(typing.get_type_hints(cls))
             for f in dataclasses.fields(self):
                 name = f"{prefix}.{f.name}" if prefix else f.name
                 object.__setattr__(self, f.name, _coerce(getattr(self, f.name), hints[f.name], name))

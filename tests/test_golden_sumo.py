@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from latent_mpc.config import METHODS, Config, replace_path
-from latent_mpc.harness.compare import _WORKER, default_policy, run_trials
+from latent_mpc.harness.compare import default_policy, release_env, run_trials
 from latent_mpc.harness.methods import with_policy_ranges
 
 GOLDEN = Path(__file__).with_name("golden_sumo.json")
@@ -30,9 +30,7 @@ def episodes():
             _, steps, _ = run_trials(cfg, m, None, [777], 0, log_steps=True)
             out[m] = steps[COLUMNS].iloc[1:].to_numpy().round(9).tolist()
     finally:
-        if "env" in _WORKER:
-            _WORKER.pop("env").close()
-            _WORKER.pop("key")
+        release_env()
     return out
 
 

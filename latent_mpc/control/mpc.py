@@ -313,15 +313,15 @@ class _Planner:
             w0[i:i + NX] = X[k]
         return w0
 
-    def _starts(self, x0r, p, x_goal_r, ref, qr) -> list[np.ndarray]:
-        """Initial guesses, best first: the shifted previous plan and the cold start, ordered by objective."""
-        cold = self._guess(x0r, self._cold_controls(x0r, x_goal_r, ref, qr))
-        if self._warm_u is None or not self.pre.warm_start:
-            return [cold]
-        warm = self._guess(x0r, np.vstack([self._warm_u[1:], self._warm_u[-1:]]))
-        if self.variant == "reference" and float(self._cost(cold, p)) < float(self._cost(warm, p)):
-            return [cold, warm]
-        return [warm, cold]
+    def _starts(self, x0r, p, x_goal_r, ref, qr) -> list[tuple[float, np.ndarray]]:
+        """(objective, initial guess) pairs in the order they are tried: the shifted previous plan and the
+        cold start, the cheaper first for ours; Hard/Soft-MPC try the previous plan first (their
+        objective ignores the clearance it keeps)."""
+        guesses = [self._guess(x0r, self._cold_controls(x0r, x_goal_r, ref, qr))]
+        if self._warm_u is not None and self.pre.warm_start:
+            guesses.insert(0, self._guess(x0r, np.vstack([self._warm_u[1:], self._warm_u[-1:]])))
+        starts = [(float(self._cost(w0, p)), w0) for w0 in guesses]
+        return sorted(starts, key=lambda s: s[0]) if self.variant == "reference" else starts
 
     def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False) -> MPCSolution:
         e = self.cfg.ego
@@ -346,12 +346,12 @@ class _Planner:
         starts = self._starts(x0r, p, x_goal - shift, ref, qr)
         iterations, dt, status, n = 0, 0.0, "", 0
         best: tuple[float, np.ndarray] | None = None  # (cost, w) of the best converged start
-        for w0 in starts:
+        for cost0, w0 in starts:
             if best is not None and not self.cfg.all_starts:
                 break
             n += 1
             if self.pre.scaled:
-                p[-1] = max(1.0, float(self._cost(w0, p))) / _SCALED_START_COST
+                p[-1] = max(1.0, cost0) / _SCALED_START_COST
             t0 = time.perf_counter()
             res = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
             dt += time.perf_counter() - t0

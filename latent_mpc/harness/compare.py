@@ -67,6 +67,13 @@ def _env_for(cfg: Config):
     return _WORKER["env"]
 
 
+def release_env() -> None:
+    """Close this process's cached environment, so its SUMO is free for whoever runs next here."""
+    if "env" in _WORKER:
+        _WORKER.pop("env").close()
+        _WORKER.pop("key")
+
+
 def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], first_index: int,
                log_steps: bool) -> tuple[list[dict], pd.DataFrame | None, pd.DataFrame | None]:
     """Run ``seeds`` for one method in this process; returns episode rows and optional step logs."""
@@ -112,10 +119,8 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
             for k, (m, seeds, first) in enumerate(jobs):
                 results[k] = run_trials(cfg, m, policies.get(m), seeds, first, ev.log_steps)
                 progress.update(len(seeds), steps=sum(r["steps"] for r in results[k][0]), note=m)
-        finally:  # this process's SUMO is free again for whoever runs next here
-            if "env" in _WORKER:
-                _WORKER.pop("env").close()
-                _WORKER.pop("key")
+        finally:
+            release_env()
     else:
         pending = dict(enumerate(jobs))
         while pending:

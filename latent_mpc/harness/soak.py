@@ -20,7 +20,7 @@ import pandas as pd
 import psutil
 
 from latent_mpc.config import METHODS, TRAFFIC_MODES, Config, replace_path
-from latent_mpc.harness.compare import _WORKER, run_trials
+from latent_mpc.harness.compare import release_env, run_trials
 
 #: Step-log columns that must always be finite (others, e.g. solve time for Vanilla-RL, may be NaN).
 ALWAYS_FINITE = ("t", "X", "Y", "yaw", "v", "x", "y", "psi", "reward")
@@ -71,9 +71,7 @@ def soak(cfg: Config, episodes: int, policies: dict[str, str | None], seed: int 
                 if progress is not None:
                     progress.update(1, steps=r["steps"], note=f"{method} {mode} rss {rows[-1]['rss_mb']:.0f} MB")
         finally:
-            if "env" in _WORKER:
-                _WORKER.pop("env").close()
-                _WORKER.pop("key")
+            release_env()
     return pd.DataFrame(rows)
 
 

@@ -2,8 +2,8 @@
 
 A checkpoint is a directory ``step_<n>/`` of torch files plus ``meta.json`` and ``manifest.json``
 (one sha256 per file). It is written under a temporary name, flushed to disk (fsync) and renamed
-when complete, so a run killed mid-write leaves no half checkpoint under a real name. torch.load does not notice a
-truncated or bit-flipped file by itself: the manifest does.
+when complete, so a run killed mid-write leaves no half checkpoint under a real name. torch.load
+does not notice a truncated or bit-flipped file by itself: the manifest does.
 """
 
 from __future__ import annotations
