@@ -392,15 +392,26 @@ class SACConfig:
     lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
-    alpha_init: float = F(0.12, "initial entropy temperature (tuned automatically) [-]")
+    alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
+                                 "reward_scale, so entropy and reward keep the authors' proportion) [-]")
+    alpha_min: float = F(0.0, "floor of the tuned temperature; 0 = none [-]")
     batch_size: int = F(256, "minibatch size [-]")
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
     updates_per_round: int = F(50, "gradient steps per update round [-]")
-    reward_clip: float = F(-5.0, "rewards below this are clipped to it for the learner (Sec. IV-D) [-]")
-    terminal_reasons: str = F("collision,off_road,ego_lost", "episode ends that zero the bootstrap (comma list); "
-                              "time-out and success bootstrap (see README: Learning)")
+    reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
+                                      "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
+    reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
+    action_space: Literal["unit", "box"] = F(
+        "unit", "'unit': the tanh-Gaussian acts in [-1, 1]^n, mapped affinely onto the method's action box; 'box' "
+                "(paper): it acts on the box itself, so log-pi carries the box's log half-widths [-]")
+    obs_norm: Literal["fixed", "running"] = F(
+        "fixed", "'fixed': every feature mapped from its physical range onto [-1, 1]; 'running' (paper code): z-score "
+                 "with running statistics over all data seen")
+    terminal_reasons: str = F("collision,off_road,ego_lost,success",
+                              "episode ends that zero the bootstrap (comma list); a time-out bootstraps (see README: "
+                              "Learning; the paper: collision only)")
 
     def __post_init__(self) -> None:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
@@ -413,6 +424,9 @@ class SACConfig:
         reasons = self.terminal_reasons.split(",") if self.terminal_reasons else []
         _check(all(r in ends for r in reasons), "sac.terminal_reasons",
                f"must be a comma list of {', '.join(ends)}", self.terminal_reasons)
+        _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
+        _check(self.alpha_init > 0 and self.alpha_min >= 0, "sac.alpha_init", "need alpha_init > 0, alpha_min >= 0",
+               (self.alpha_init, self.alpha_min))
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
                "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
 
@@ -426,8 +440,8 @@ class TrainConfig:
     seed: int = F(0, "seed of networks, exploration and training episodes")
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
-    eval_episodes: int = F(10, "episodes per periodic evaluation [-]")
-    eval_seed: int = F(100_000, "first seed of the periodic evaluation episodes")
+    eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy) [-]")
+    eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
     keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
     threads: int = F(2, "torch intra-op threads [-]")

@@ -17,7 +17,7 @@ import torch
 from latent_mpc.atomic import PAUSE_ENV
 
 CKPT_EVERY, MAX_STEPS = 100, 40
-TRAIN = ["--method", "vanilla-rl", "--train.total-steps", "500", "--sac.init-random-steps", "60",
+TRAIN = ["--train.total-steps", "500", "--sac.init-random-steps", "60",
          "--sac.update-every", "20", "--sac.updates-per-round", "4", "--sac.batch-size", "32",
          "--train.eval-every", "100000", "--train.checkpoint-every", str(CKPT_EVERY),
          "--episode.max-steps", str(MAX_STEPS), "--train.threads", "1"]
@@ -43,11 +43,19 @@ def _steps_logged(run: Path) -> int:
         return 0
 
 
+TIMING = ["env_steps_per_s", "updates_per_s", "wall_s", "solve_time_mean_s"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("workers", [1, 2])
-def test_train_killed_with_sigkill_resumes_from_its_checkpoint(tmp_path, workers):
-    run = tmp_path / "run"
-    proc = _cli("train", *TRAIN, "--train.workers", str(workers), "--out", str(run))
+@pytest.mark.parametrize("method,workers", [("vanilla-rl", 1), ("ours", 2)])
+def test_train_killed_with_sigkill_resumes_exactly(tmp_path, method, workers):
+    """SIGKILL at a random moment after the first checkpoint, then --resume: the same episodes,
+    rewards, losses and final policy as an uninterrupted run (timing columns aside)."""
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    args = [*TRAIN, "--method", method, "--train.workers", str(workers)]
+    uninterrupted = _cli("train", *args, "--out", str(ref))
+    assert uninterrupted.wait(timeout=600) == 0, uninterrupted.stdout.read()
+    proc = _cli("train", *args, "--out", str(run))
     _wait_for(lambda: any((run / "checkpoints").glob("step_*")), proc)
     time.sleep(random.Random(workers).uniform(0.0, 2.0))  # a random moment after the first checkpoint
     proc.send_signal(signal.SIGKILL)
@@ -58,15 +66,18 @@ def test_train_killed_with_sigkill_resumes_from_its_checkpoint(tmp_path, workers
     assert res.returncode == 0, out
     resumed_from = int(out.split("resumed ")[1].split(" at step ")[1].split(" ")[0])
     assert killed_at - resumed_from <= CKPT_EVERY + MAX_STEPS * workers  # at most one interval (+ an episode)
-    m = pd.read_csv(run / "metrics.csv")
-    assert m.episode.tolist() == list(range(len(m)))  # no duplicated, no missing episode
-    assert m.step.is_monotonic_increasing
+    m, m_ref = (pd.read_csv(d / "metrics.csv").drop(columns=TIMING) for d in (run, ref))
+    assert m.episode.is_unique and len(m) >= 5
+    pd.testing.assert_frame_equal(m, m_ref)  # every episode as uninterrupted, none duplicated or missing
     from latent_mpc.learning import checkpoint
 
-    final = json.loads((checkpoint.latest(run / "checkpoints") / "meta.json").read_text())
-    assert final["step"] >= 500 and final["episode"] == len(m)  # the budget was reached; every episode logged
+    final, final_ref = (json.loads((checkpoint.latest(d / "checkpoints") / "meta.json").read_text())
+                        for d in (run, ref))
+    assert final["step"] >= 500 and (final["step"], final["episode"], final["updates"]) == (
+        final_ref["step"], final_ref["episode"], final_ref["updates"])
     assert "budget changes" not in out  # the stored budget (500) was kept
-    assert (run / "policy.pt").exists()
+    a, b = (torch.load(d / "policy.pt", weights_only=False)["actor"] for d in (run, ref))
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def _policy_writer(path: Path, version: int) -> str:

@@ -53,7 +53,7 @@ def test_training_writes_a_self_describing_run(vanilla_run):
 
 
 def test_resume_continues_exactly_like_an_uninterrupted_run(vanilla_run, tmp_path):
-    half = train(tiny(**{"train.total_steps": 80}), tmp_path / "half")
+    half = train(tiny(**{"train.total_steps": 120}), tmp_path / "half")  # ends on the checkpoint grid (60)
     resumed = train(resume=half, total_steps=TINY["train.total_steps"])
     a, b = params(vanilla_run), params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -103,11 +103,12 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_pat
     import pandas as pd
 
     m = pd.read_csv(run / "metrics.csv")
-    assert m.solve_time_mean_s.notna().all() and (m.updates.iloc[-1] > 0)
+    assert m.solve_time_mean_s.notna().all() and len(m) >= 1
+    assert checkpoint.load(checkpoint.latest(run / "checkpoints"))[1]["updates"] > 0
     # the converged MPC under uniformly random, then learned, z: >= 99 % of all solves converged
     assert (m.converged_pct * m.steps).sum() / m.steps.sum() >= 99.0
     blob = torch.load(run / "policy.pt", weights_only=False)
-    assert blob["method"] == "ours" and len(blob["action_low"]) == 8
+    assert blob["method"] == "ours" and len(blob["action_low"]) == 8 and blob["action_space"] == "unit"
     cfg = with_policy_ranges(Config(), run / "policy.pt")
     assert cfg.mpc.ranges.y_ref_m == (-4.0, 4.0) and cfg.mpc.ranges.psi_ref_rad == (-0.5, 0.5)
     assert cfg.mpc.ranges.x_ref_m == Config().mpc.ranges.x_ref_m
@@ -121,7 +122,7 @@ def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
 
     monkeypatch.setenv(T.FAULT_STEP_ENV, "25")
     monkeypatch.setenv(T.FAULT_MARKER_ENV, str(tmp_path / "killed"))
-    run = train(tiny(**{"train.workers": 2, "train.total_steps": 240}), tmp_path / "par")
+    run = train(tiny(**{"train.workers": 2, "train.total_steps": 240, "train.checkpoint_every": 1000}), tmp_path / "par")
     assert (tmp_path / "killed").exists()
     assert "collection worker died" in caplog.text
     assert (run / "policy.pt").exists()

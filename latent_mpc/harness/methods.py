@@ -73,11 +73,8 @@ class ObservationNoise(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env, pct: float):
         super().__init__(env)
-        c = env.unwrapped.cfg
-        n = c.lidar.beams
-        width = np.r_[c.episode.goal_distance_m, 2 * env.unwrapped.road.half_width_m, np.pi, c.ego.v_max_mps,
-                      np.full(n, c.lidar.range_m)]
-        self.amplitude = width * pct / 100.0
+        low, high = env.unwrapped.feature_ranges()
+        self.amplitude = (high - low) * pct / 100.0
         self.rng = np.random.default_rng(0)
 
     def reset(self, **kwargs):
@@ -96,7 +93,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     """policy.pt (actor + normaliser + what it was trained for) and a sidecar JSON with its sha256."""
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
-            "hidden": agent.cfg.hidden, "layers": agent.cfg.layers,
+            "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
@@ -184,7 +181,9 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
                           f"{action_space.low.tolist()}..{action_space.high.tolist()} (other mpc.ranges?)")
     import dataclasses
 
-    sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"])
+    # files from before the unit box acted on the box itself
+    sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
+                              action_space=blob.get("action_space", "box"))
     agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)
     try:
         agent.actor.load_state_dict(blob["actor"])

@@ -2,9 +2,11 @@
 
 Algorithm 2 of the paper: uniformly random actions for the first ``sac.init_random_steps``, then the
 policy; every ``sac.update_every`` steps ``sac.updates_per_round`` gradient steps. The learner sees
-rewards clipped at ``sac.reward_clip`` and a terminal flag only for ``sac.terminal_reasons``.
-Checkpoints and evaluations happen between episodes, so a resumed run continues exactly as an
-uninterrupted one would (same episode seeds, same RNG streams).
+rewards clipped at ``sac.reward_clip`` and scaled by ``sac.reward_scale``, and a terminal flag only
+for ``sac.terminal_reasons``. Collection always runs ``train.workers`` worker processes (one SUMO
+each); evaluations use this process's own SUMO on the validation seeds ``train.eval_seed`` + i. At
+a checkpoint the episodes in flight are abandoned and the next ones started (seeded from the run
+seed and their index), so a resumed run continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json).
@@ -86,75 +88,69 @@ def evaluate(env: gym.Env, agent: SACAgent, seeds: list[int]) -> dict:
             "mean_speed_mps": rate("mean_speed_mps"), "mean_return": rate("return")}
 
 
-def _new_stats(seed: int = -1) -> dict:
-    """Running totals of one episode in collection (seed -1: chosen by a worker's own RNG)."""
-    return {"return": 0.0, "steps": 0, "fallbacks": 0, "converged": 0, "seed": seed, "solve": []}
+def _new_stats(seed: int, episode: int) -> dict:
+    """Running totals of one episode in collection."""
+    return {"return": 0.0, "steps": 0, "fallbacks": 0, "converged": 0, "seed": seed, "episode": episode, "solve": []}
 
 
-def _account(st: dict, reward: float, mlog: dict, i: int | None = None) -> None:
-    """Add one step to an episode's running totals (``mlog``: the step's MPC log; vector envs: entry ``i``)."""
-    def get(key, default):
-        if key not in mlog:
-            return default
-        return mlog[key] if i is None else mlog[key][i]
-
+def _account(st: dict, reward: float, mlog: dict, i: int) -> None:
+    """Add one step of vector entry ``i`` to an episode's running totals (``mlog``: the step's MPC log)."""
     st["return"] += reward
     st["steps"] += 1
-    st["fallbacks"] += int(bool(get("fallback", False)))
-    solve_time_s = float(get("solve_time_s", np.nan))
+    st["fallbacks"] += int(bool(mlog["fallback"][i])) if "fallback" in mlog else 0
+    solve_time_s = float(mlog["solve_time_s"][i]) if "solve_time_s" in mlog else np.nan
     if np.isfinite(solve_time_s):
         st["solve"].append(solve_time_s)
-        st["converged"] += int(bool(get("mpc_success", False)))
+        st["converged"] += int(bool(mlog["mpc_success"][i]))
 
 
 class _Collector:
-    """Steps one env (in this process) or ``workers`` envs (each in its own process) with one policy.
+    """Steps ``train.workers`` envs, each in its own process (one vector env for any number), with one policy.
 
-    Yields finished transitions and finished-episode summaries; a dead worker process is reported,
-    the worker pool restarted with fresh seeds, and collection goes on.
+    Episodes are numbered in the order they start and episode ``k`` is seeded ``episode_seed(run
+    seed, k)``, so collection depends only on the run seed. :meth:`cut` abandons the episodes in flight
+    (their transitions stay in the buffer and bootstrap) and starts the next ones: done at every
+    checkpoint, it leaves nothing a checkpoint cannot hold, so a resumed run continues exactly. A dead
+    worker process is reported, the pool restarted (bounded) and collection goes on.
     """
 
-    def __init__(self, cfg: Config, make_env, seed: int, start_episode: int):
+    def __init__(self, cfg: Config, make_env, seed: int, next_episode: int):
         self.cfg, self.make_env = cfg, make_env
         self.workers = cfg.train.workers
-        self.seed, self.episode = seed, start_episode
+        self.seed, self.episode = seed, next_episode  # episode: the index the next started episode gets
         self.restarts = 0
-        self.env = make_env() if self.workers == 1 else None
         self.vec = None
         self._stats: list[dict] = []
         self.obs = None
+        self._terminal = set(cfg.sac.terminal_reasons.split(","))
 
-    def _start_vec(self) -> None:
+    def _reset(self, mask: np.ndarray) -> None:
+        """Start the next episodes in the envs of ``mask`` (the others keep running)."""
+        seeds: list[int | None] = [None] * self.workers
+        for i in np.flatnonzero(mask):
+            seeds[i] = episode_seed(self.seed, self.episode)
+            self._stats[i] = _new_stats(seeds[i], self.episode)
+            self.episode += 1
+        obs, _ = self.vec.reset(seed=seeds, options={"reset_mask": mask})
+        self.obs = np.where(mask[:, None], obs, self.obs) if self.obs is not None else obs
+
+    def start(self) -> None:
+        """Start the worker processes and one episode in each."""
         fns = [self.make_env] * self.workers
-        self.vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
-        seeds = [episode_seed(self.seed, 10_000_000 * (self.restarts + 1) + i) for i in range(self.workers)]
-        self.obs, _ = self.vec.reset(seed=seeds)
-        self._stats = [_new_stats() for _ in range(self.workers)]
+        self.vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+        self._stats = [{} for _ in range(self.workers)]
+        self.obs = None
+        self._reset(np.ones(self.workers, dtype=bool))
 
-    def reset_single(self) -> None:
-        s = episode_seed(self.seed, self.episode)
-        self.obs, _ = self.env.reset(seed=s)
-        self._stats = [_new_stats(s)]
+    def cut(self) -> None:
+        """Abandon the episodes in flight (not logged) and start the next ones."""
+        self._reset(np.ones(self.workers, dtype=bool))
 
     def step(self, actions: np.ndarray):
-        """One step of every env: (obs, actions, rewards, next_obs, terminal, finished episode rows)."""
-        if self.workers == 1:
-            obs = self.obs
-            nxt, r, term, trunc, info = self.env.step(actions[0])
-            st = self._stats[0]
-            mlog = info.get("mpc_log", {})
-            _account(st, r, mlog)
-            terminal = np.array([info["reason"] in self._terminal])
-            done_rows = []
-            if term or trunc:
-                done_rows.append(self._row(info, st))
-                self.episode += 1
-                self.obs = None
-            else:
-                self.obs = nxt
-            return obs[None], actions, np.array([r]), nxt[None], terminal, done_rows
+        """One step of every env: (obs, actions, rewards, next_obs, terminal, finished episode rows), or
+        None when a worker died (the pool is restarted; the episodes in flight are lost)."""
         if self.vec is None:
-            self._start_vec()
+            self.start()
         obs = self.obs
         try:
             nxt, r, term, trunc, info = self.vec.step(actions)
@@ -167,36 +163,29 @@ class _Collector:
                 raise RuntimeError(f"collection workers keep dying ({self.restarts} restarts, last: "
                                    f"{type(exc).__name__}: {exc}); giving up at episode {self.episode}. The last "
                                    "checkpoint is kept: fix the cause and continue with --resume") from exc
-            self._start_vec()
+            self.start()
             return None
         done = term | trunc
-        next_obs = nxt.copy()
         terminal = np.zeros(self.workers, dtype=bool)
         rows = []
+        mlog = info.get("mpc_log", {})  # vector infos are dicts of per-env arrays
         for i in range(self.workers):
-            src = info["final_info"] if done[i] else info  # vector infos are dicts of per-env arrays
             st = self._stats[i]
-            mlog = src.get("mpc_log", {})
             _account(st, float(r[i]), mlog, i)
             if done[i]:
-                fin = {"reason": str(src["reason"][i]), "mean_speed_mps": float(src["mean_speed_mps"][i])}
-                next_obs[i] = info["final_obs"][i]
-                terminal[i] = fin["reason"] in self._terminal
-                rows.append(self._row(fin, st))
-                self.episode += 1
-                self._stats[i] = _new_stats()
+                reason = str(info["reason"][i])
+                terminal[i] = reason in self._terminal
+                rows.append(self._row(reason, float(info["mean_speed_mps"][i]), st))
         self.obs = nxt
-        return obs, actions, r, next_obs, terminal, rows
+        if done.any():
+            self._reset(done)
+        return obs, actions, r, nxt, terminal, rows
 
-    @property
-    def _terminal(self) -> set[str]:
-        return set(self.cfg.sac.terminal_reasons.split(","))
-
-    def _row(self, info: dict, st: dict) -> dict:
-        reason = info["reason"]
-        return {"episode": self.episode, "seed": st["seed"], "return": st["return"], "reason": reason,
+    @staticmethod
+    def _row(reason: str, mean_speed_mps: float, st: dict) -> dict:
+        return {"episode": st["episode"], "seed": st["seed"], "return": st["return"], "reason": reason,
                 "success": reason == "success", "collision": reason == "collision", "timeout": reason == "timeout",
-                "off_road": reason == "off_road", "steps": st["steps"], "mean_speed_mps": info["mean_speed_mps"],
+                "off_road": reason == "off_road", "steps": st["steps"], "mean_speed_mps": mean_speed_mps,
                 "fallbacks": st["fallbacks"], **rates(len(st["solve"]), st["converged"], st["steps"], st["fallbacks"]),
                 "solve_time_mean_s": float(np.mean(st["solve"])) if st["solve"] else np.nan}
 
@@ -267,14 +256,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         run = new_run_dir(f"train-{tc.method}", tc.seed, out)
         write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
     factory = _EnvFactory(cfg)
-    eval_env = None
     collector = _Collector(cfg, factory, tc.seed, 0)
-    probe = collector.env if collector.env is not None else factory()
-    low, high = probe.action_space.low, probe.action_space.high
-    obs_dim = probe.observation_space.shape[0]
-    if collector.env is None:
-        eval_env = probe  # workers collect; this process's single SUMO evaluates
-    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed)
+    eval_env = factory()  # workers collect; this process's one SUMO evaluates
+    low, high = eval_env.action_space.low, eval_env.action_space.high
+    obs_dim = eval_env.observation_space.shape[0]
+    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=eval_env.unwrapped.feature_ranges())
     rng = np.random.default_rng(tc.seed)
     step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
     if resume:
@@ -298,16 +284,12 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     losses: dict[str, float] = {}
     ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
     recent: list[bool] = []
+    saved = step if resume else -1  # step of the newest checkpoint
     eval_seeds = [tc.eval_seed + i for i in range(tc.eval_episodes)]
     try:
-        if collector.workers == 1:
-            collector.reset_single()
-        # a single env finishes its episode past the budget, so every checkpoint is at an episode boundary
-        while step < tc.total_steps or (collector.workers == 1 and collector.obs is not None):
-            if collector.workers == 1 and collector.obs is None:
-                collector.reset_single()
-            if collector.workers > 1 and collector.vec is None:
-                collector._start_vec()
+        while step < tc.total_steps:
+            if collector.vec is None:
+                collector.start()
             n = collector.workers
             if step < cfg.sac.init_random_steps:
                 actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
@@ -335,12 +317,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                            wall_s=time.perf_counter() - t_start, **losses)
                 metrics.write(row)
                 ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
-            if not rows:
-                continue
-            # between episodes: evaluation and checkpoints
-            if step >= next_eval:
-                env_e = eval_env if eval_env is not None else collector.env
-                res = evaluate(env_e, agent, eval_seeds)
+            if step >= next_eval:  # the evaluation env is this process's own: workers keep their episodes
+                res = evaluate(eval_env, agent, eval_seeds)
                 res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
                 evals.write(res)
                 log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
@@ -351,21 +329,22 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                     best = res["success_rate"]
                     save_policy(run / "best_policy.pt", agent, tc.method, cfg,
                                 {"step": step, "eval": res, "seed": tc.seed})
-                if collector.workers == 1:
-                    collector.obs = None
                 if res["success_rate"] >= tc.stop_at_success:
                     log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
                     break
             if step >= next_ckpt:
                 next_ckpt += tc.checkpoint_every
+                saved = step
                 _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval,
                             next_ckpt, best, tc.keep_checkpoints)
+                if step < tc.total_steps:
+                    collector.cut()  # what a resume from this checkpoint does first
     finally:
         collector.close()
-        for env in {id(e): e for e in (eval_env, collector.env) if e is not None}.values():
-            env.close()
-    _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt, best,
-                tc.keep_checkpoints)
+        eval_env.close()
+    if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
+        _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
+                    best, tc.keep_checkpoints)
     save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                              "wall_s": time.perf_counter() - t_start})
     return run

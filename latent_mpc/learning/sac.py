@@ -1,8 +1,11 @@
 """The SAC agent, built from TorchRL parts: tanh-Gaussian actor, twin Q critics, SACLoss, SoftUpdate,
-a FIFO replay buffer, and a running z-score observation normaliser (a TorchRL ObservationNorm).
+a FIFO replay buffer, and an observation normaliser (a TorchRL ObservationNorm).
 
-Observations are stored raw and normalised with the current statistics when used, so the buffer
-never mixes two normalisations. Only the learner sees clipped rewards and collision-only terminals.
+The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``sac.action_space =
+'unit'``) or on the box itself (``'box'``, the paper's code); :meth:`SACAgent.act` and
+:meth:`SACAgent.store` always speak the environment's box. Observations are stored raw and
+normalised when used, either by fixed physical ranges or by running statistics. Only the learner
+sees clipped and scaled rewards and the terminal flags of ``sac.terminal_reasons``.
 """
 
 from __future__ import annotations
@@ -22,20 +25,27 @@ from torchrl.objectives import SACLoss, SoftUpdate
 from latent_mpc.config import SACConfig
 
 
-class RunningNorm(ObservationNorm):
-    """ObservationNorm whose loc/scale follow running mean/std (Chan's parallel update), saved with it."""
+class ObsNorm(ObservationNorm):
+    """ObservationNorm with loc/scale either fixed (from physical ranges) or following running
+    mean/std (Chan's parallel update); the statistics are saved with it."""
 
-    def __init__(self, dim: int, eps: float = 1e-6):
+    def __init__(self, dim: int, obs_range: tuple[np.ndarray, np.ndarray] | None = None, eps: float = 1e-6):
         super().__init__(loc=torch.zeros(dim), scale=torch.ones(dim), in_keys=["observation"],
                          standard_normal=True)
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
         self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
         self.register_buffer("m2", torch.zeros(dim, dtype=torch.float64))
-        self.eps = eps
+        self.eps, self.fixed = eps, obs_range is not None
+        if obs_range is not None:  # [low, high] -> [-1, 1]
+            low, high = (torch.as_tensor(np.asarray(b), dtype=torch.float32) for b in obs_range)
+            self.loc.copy_((low + high) / 2)
+            self.scale.copy_(torch.clamp((high - low) / 2, min=eps))
 
     @torch.no_grad()
     def update(self, obs: torch.Tensor) -> None:
-        """Fold a batch (B, dim) of raw observations into the statistics."""
+        """Fold a batch (B, dim) of raw observations into the running statistics (no-op when fixed)."""
+        if self.fixed:
+            return
         x = obs.reshape(-1, self.mean.numel()).to(torch.float64)
         n, mean_b = x.shape[0], x.mean(0)
         m2_b = ((x - mean_b) ** 2).sum(0)
@@ -49,7 +59,7 @@ class RunningNorm(ObservationNorm):
         self.scale.copy_(torch.clamp(std, min=self.eps).to(self.scale.dtype))
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
-        """(obs - mean) / std with the current statistics."""
+        """(obs - loc) / scale."""
         return (obs - self.loc) / self.scale
 
 
@@ -61,24 +71,32 @@ def _mlp(in_dim: int, out_dim: int, cfg: SACConfig) -> MLP:
 class SACAgent:
     """Networks, loss, optimisers, replay buffer and normaliser of one SAC learner."""
 
-    def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray, cfg: SACConfig, seed: int):
+    def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray, cfg: SACConfig, seed: int,
+                 obs_range: tuple[np.ndarray, np.ndarray] | None = None):
+        """``obs_range``: the features' physical (low, high), needed by ``sac.obs_norm = 'fixed'`` (a
+        loaded policy brings its own scales instead)."""
         torch.manual_seed(seed)
         self.cfg, self.obs_dim = cfg, obs_dim
         self.low = torch.as_tensor(action_low, dtype=torch.float32)
         self.high = torch.as_tensor(action_high, dtype=torch.float32)
+        self.unit = cfg.action_space == "unit"
         act_dim = len(self.low)
-        self.action_spec = Bounded(low=self.low, high=self.high, shape=(act_dim,))
+        a_low, a_high = (-torch.ones(act_dim), torch.ones(act_dim)) if self.unit else (self.low, self.high)
+        self.action_spec = Bounded(low=a_low, high=a_high, shape=(act_dim,))
         actor_net = nn.Sequential(_mlp(obs_dim, 2 * act_dim, cfg), NormalParamExtractor())
         actor_mod = TensorDictModule(actor_net, in_keys=["observation"], out_keys=["loc", "scale"])
         self.actor = ProbabilisticActor(actor_mod, in_keys=["loc", "scale"], spec=self.action_spec,
                                         distribution_class=TanhNormal,
-                                        distribution_kwargs={"low": self.low, "high": self.high},
+                                        distribution_kwargs={"low": a_low, "high": a_high},
                                         return_log_prob=False, default_interaction_type=ExplorationType.RANDOM)
         q_net = _mlp(obs_dim + act_dim, 1, cfg)
         self.qvalue = ValueOperator(q_net, in_keys=["observation", "action"])
-        self.norm = RunningNorm(obs_dim)
+        if cfg.obs_norm == "fixed" and obs_range is None:
+            obs_range = (np.full(obs_dim, -1.0), np.ones(obs_dim))  # identity until a policy's scales are loaded
+        self.norm = ObsNorm(obs_dim, obs_range if cfg.obs_norm == "fixed" else None)
         self.loss = SACLoss(self.actor, self.qvalue, num_qvalue_nets=2, loss_function="l2",
-                            alpha_init=cfg.alpha_init, action_spec=self.action_spec, delay_qvalue=True)
+                            alpha_init=cfg.alpha_init, min_alpha=cfg.alpha_min or None,
+                            action_spec=self.action_spec, delay_qvalue=True)
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_update = SoftUpdate(self.loss, tau=cfg.tau)
         self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=cfg.lr)
@@ -97,19 +115,28 @@ class SACAgent:
         td = TensorDict({"observation": self.norm.normalize(o)}, batch_size=o.shape[:-1])
         kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
         with set_exploration_type(kind):
-            return self.actor(td)["action"].numpy()
+            a = self.actor(td)["action"]
+        return (self.low + (a + 1) * (self.high - self.low) / 2).numpy() if self.unit else a.numpy()
+
+    def _to_actor(self, action: torch.Tensor) -> torch.Tensor:
+        """An environment-box action in the actor's space (the unit box, clipped, or the box itself)."""
+        if not self.unit:
+            return action
+        return (2 * (action - self.low) / (self.high - self.low) - 1).clamp(-1.0, 1.0)
 
     # ------------------------------------------------------------------------------ learning
 
     def store(self, obs, action, reward, next_obs, terminal) -> None:
-        """Add transitions (arrays with a leading batch dim); the learner's reward clip applies here."""
+        """Add transitions (arrays with a leading batch dim, actions in the environment's box); the
+        learner's reward clip and scale apply here."""
         obs_t = torch.as_tensor(np.asarray(obs), dtype=torch.float32).reshape(-1, self.obs_dim)
         n = obs_t.shape[0]
-        r = torch.as_tensor(np.asarray(reward), dtype=torch.float32).reshape(n, 1).clamp(min=self.cfg.reward_clip)
+        r = torch.as_tensor(np.asarray(reward), dtype=torch.float32).reshape(n, 1)
+        r = r.clamp(min=self.cfg.reward_clip) * self.cfg.reward_scale
         term = torch.as_tensor(np.asarray(terminal), dtype=torch.bool).reshape(n, 1)
         td = TensorDict({
             "observation": obs_t,
-            "action": torch.as_tensor(np.asarray(action), dtype=torch.float32).reshape(n, -1),
+            "action": self._to_actor(torch.as_tensor(np.asarray(action), dtype=torch.float32).reshape(n, -1)),
             "next": {"observation": torch.as_tensor(np.asarray(next_obs), dtype=torch.float32).reshape(n, -1),
                      "reward": r, "done": term, "terminated": term},
         }, batch_size=[n])

@@ -94,6 +94,15 @@ class RingRoadEnv(gym.Env):
         self._speed_sum = 0.0
         self._done = True
 
+    def feature_ranges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical (low, high) of each observation feature: x~ in [0, goal distance], y within the
+        road, psi in [-pi/2, pi/2], v in [0, v_max], each beam in [0, range]. Values can leave it
+        (off-road, past the goal); it sets scales (noise, the learner's fixed normalisation)."""
+        c, n, hw = self.cfg, self.cfg.lidar.beams, self.road.half_width_m
+        low = np.r_[0.0, -hw, -np.pi / 2, 0.0, np.zeros(n)]
+        high = np.r_[c.episode.goal_distance_m, hw, np.pi / 2, c.ego.v_max_mps, np.full(n, c.lidar.range_m)]
+        return low, high
+
     # -------------------------------------------------------------------------------- reset
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
