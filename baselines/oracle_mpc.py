@@ -20,7 +20,7 @@ class OracleMPCController:
     def __init__(self, planner_cls, cfg: MPCConfig, road: Road):
         self.planner = planner_cls(cfg, road_half_width_m=road.half_width_m)
         self.follower = PlanFollower(cfg.ego)
-        self.road, self.ego = road, cfg.ego
+        self.road, self.cfg = road, cfg
         self._u_prev = np.zeros(2)
         self._log: dict = {}
 
@@ -32,7 +32,7 @@ class OracleMPCController:
 
     def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
         obstacles = info["oracle"][:, _COLS]
-        sol = self.planner.solve(info["ego_frenet"], self._u_prev, goal_state(info, self.ego), obstacles)
+        sol = self.planner.solve(info["ego_frenet"], self._u_prev, goal_state(info, self.cfg), obstacles)
         u, source = self.follower.control(sol)
         self._u_prev = u
         self._log = mpc_log(self.road, sol, source)

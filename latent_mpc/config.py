@@ -343,6 +343,12 @@ class MPCConfig:
     horizon: int = F(50, "prediction steps N [-]")
     dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
     ego: EgoConfig = field(default_factory=EgoConfig)
+    goal_speed_mps: float = F(10.0, "speed of the goal state x_g every MPC tracks (the paper: the speed limit, "
+                                    "10 m/s; the authors' code: 8) [m/s]")
+    goal_lookahead_m: float = F(5.0, "ours' reference MPC only: its goal state lies at most this far ahead of the "
+                                      "ego, so Q_x's position term toward a goal up to 275 m away does not dwarf "
+                                      "the learned reference (with the real goal the ego holds ~8.8 m/s whatever "
+                                      "v_ref says); 0 = the real goal (paper). Hard/Soft-MPC track the real goal [m]")
     q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
     q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
@@ -368,6 +374,9 @@ class MPCConfig:
                    "paper", (self.q_u, self.q_du))
         _check(2 <= self.horizon <= 200, "mpc.horizon", "must be in [2, 200]", self.horizon)
         _check(self.dt_s > 0, "mpc.dt_s", "must be positive", self.dt_s)
+        _check(self.goal_lookahead_m >= 0, "mpc.goal_lookahead_m", "must be >= 0", self.goal_lookahead_m)
+        _check(0 < self.goal_speed_mps <= self.ego.v_max_mps, "mpc.goal_speed_mps", "must be in (0, ego.v_max_mps]",
+               self.goal_speed_mps)
         for name in ("q_x", "q_u", "q_du"):
             _check(all(q >= 0 for q in getattr(self, name)), f"mpc.{name}", "weights must be >= 0",
                    getattr(self, name))

@@ -23,7 +23,7 @@ class LatentMPCEnv(gym.Wrapper):
 
     def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig):
         super().__init__(env)
-        self.mpc = ReferenceMPC(mpc_cfg)
+        self.mpc, self.mpc_cfg = ReferenceMPC(mpc_cfg), mpc_cfg
         self.follower = PlanFollower(mpc_cfg.ego)
         low, high = mpc_cfg.ranges.low_high()
         self.action_space = gym.spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32))
@@ -41,7 +41,7 @@ class LatentMPCEnv(gym.Wrapper):
     def step(self, z):
         base = self.env.unwrapped
         info0 = self._info
-        x_goal = goal_state(info0, base.cfg.ego)
+        x_goal = goal_state(info0, self.mpc_cfg, self.mpc_cfg.goal_lookahead_m)
         nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
         try:
             sol = None if nonfinite else self.mpc.solve(info0["ego_frenet"], self._u_prev, x_goal, z)

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from latent_mpc.config import EgoConfig
+from latent_mpc.config import MPCConfig
 from latent_mpc.control import MPCSolution
 from latent_mpc.sim.geometry import to_global
 from latent_mpc.sim.network import Road
 
 
-def goal_state(info: dict, ego: EgoConfig) -> np.ndarray:
-    """x_g: the goal point on the road centre, aligned with the road, at the speed limit."""
-    return np.array([info["x_goal_m"], 0.0, 0.0, ego.v_max_mps])
+def goal_state(info: dict, cfg: MPCConfig, lookahead_m: float = 0.0) -> np.ndarray:
+    """x_g: the goal point on the road centre, aligned with the road, at ``mpc.goal_speed_mps``;
+    with ``lookahead_m`` > 0 no farther than that ahead of the ego."""
+    x_goal = info["x_goal_m"]
+    if lookahead_m > 0:
+        x_goal = min(x_goal, info["ego_frenet"][0] + lookahead_m)
+    return np.array([x_goal, 0.0, 0.0, cfg.goal_speed_mps])
 
 
 def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
