@@ -1,8 +1,9 @@
 """The one place that reads run directories for the notebooks (no parsing code in notebooks).
 
 ``pick(kind)`` chooses the run a notebook shows: the directory in ``$LATENT_MPC_<KIND>_RUN`` if set,
-else the newest ``runs/<kind>-*`` (what ``make notebooks`` uses), else the small example shipped in
-``analysis/example_runs/<kind>`` (what CI uses, forced with ``LATENT_MPC_EXAMPLES=1``).
+else the real results committed under ``analysis/results/`` (``RESULTS``; what a reader and
+``make notebooks`` see), else, or with ``LATENT_MPC_EXAMPLES=1`` (CI), the small example in
+``analysis/example_runs/<kind>``. ``train_runs()`` lists every training run of the multi-seed study.
 """
 
 from __future__ import annotations
@@ -16,7 +17,17 @@ import pandas as pd
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "analysis" / "example_runs"
+RESULTS_DIR = REPO / "analysis" / "results"
 KINDS = ("train", "compare", "noise", "transfer")
+#: The committed real results each kind shows by default. ``train`` is a folder of runs
+#: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from.
+RESULTS = {"train": "train-recipe", "compare": "compare-table1", "noise": "noise-100", "transfer": "transfer-100"}
+SHIPPED_TRAIN_RUN = "ours-s0"
+_MARKER = {"train": "metrics.csv", "compare": "table.csv", "noise": "table.csv", "transfer": "table.csv"}
+
+
+def _examples() -> bool:
+    return os.environ.get("LATENT_MPC_EXAMPLES") == "1"
 
 
 def pick(kind: str) -> Path:
@@ -26,13 +37,19 @@ def pick(kind: str) -> Path:
     env = os.environ.get(f"LATENT_MPC_{kind.upper()}_RUN")
     if env:
         return Path(env)
-    if os.environ.get("LATENT_MPC_EXAMPLES") != "1":
-        marker = {"train": "metrics.csv", "compare": "table.csv", "noise": "table.csv", "transfer": "table.csv"}[kind]
-        real = sorted((p for p in (REPO / "runs").glob(f"{kind}-*") if (p / marker).exists()),
-                      key=lambda p: p.stat().st_mtime)
-        if real:
-            return real[-1]
+    real = RESULTS_DIR / RESULTS[kind] / (SHIPPED_TRAIN_RUN if kind == "train" else "")
+    if not _examples() and (real / _MARKER[kind]).exists():
+        return real
     return EXAMPLES / kind
+
+
+def train_runs() -> dict[str, Path]:
+    """Every run of the training study by name (``ours-s0``, ``vanilla-rl-s1``, ...): the committed
+    results, or the examples (``ours``, ``vanilla-rl``) with ``LATENT_MPC_EXAMPLES=1``."""
+    root = RESULTS_DIR / RESULTS["train"]
+    if not _examples() and root.exists():
+        return {p.name: p for p in sorted(root.iterdir()) if (p / "metrics.csv").exists()}
+    return {"ours": EXAMPLES / "train", "vanilla-rl": EXAMPLES / "train-vanilla"}
 
 
 def config(run: Path) -> dict:
