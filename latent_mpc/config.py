@@ -409,6 +409,9 @@ class SACConfig:
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
     updates_per_round: int = F(50, "gradient steps per update round [-]")
+    decision_every: int = F(1, "env steps each policy action is held (the MPC still replans every step with it); "
+                               "one learner transition spans them, bootstrapped with gamma^decision_every; a "
+                               "policy file keeps it, so evaluation holds alike (paper: 1) [steps]")
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
@@ -434,6 +437,7 @@ class SACConfig:
         _check(all(r in ends for r in reasons), "sac.terminal_reasons",
                f"must be a comma list of {', '.join(ends)}", self.terminal_reasons)
         _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
+        _check(1 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100]", self.decision_every)
         _check(self.alpha_init > 0 and self.alpha_min >= 0, "sac.alpha_init", "need alpha_init > 0, alpha_min >= 0",
                (self.alpha_init, self.alpha_min))
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",

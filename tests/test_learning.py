@@ -99,13 +99,14 @@ def test_policy_file_checks(vanilla_run, tmp_path):
 
 def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_path):
     narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5)}
-    run = train(tiny("ours", **{"train.total_steps": 70, "sac.init_random_steps": 40, **narrow}), tmp_path / "ours")
+    run = train(tiny("ours", **{"train.total_steps": 400, "sac.init_random_steps": 300, "train.checkpoint_every": 200,
+                                **narrow}), tmp_path / "ours")
     import pandas as pd
 
     m = pd.read_csv(run / "metrics.csv")
     assert m.solve_time_mean_s.notna().all() and len(m) >= 1
     assert checkpoint.load(checkpoint.latest(run / "checkpoints"))[1]["updates"] > 0
-    # the converged MPC under uniformly random, then learned, z: >= 99 % of all solves converged
+    # the converged MPC under uniformly random, then learned, z: >= 99 % of ~400 solves converged
     assert (m.converged_pct * m.steps).sum() / m.steps.sum() >= 99.0
     blob = torch.load(run / "policy.pt", weights_only=False)
     assert blob["method"] == "ours" and len(blob["action_low"]) == 8 and blob["action_space"] == "unit"
@@ -149,3 +150,23 @@ def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
         assert side["method"] == method and side["command"] and side["git_revision"]
     finally:
         env.close()
+
+
+def test_a_held_decision_is_one_transition_and_evaluation_holds_it_too(tmp_path):
+    run = train(tiny(**{"sac.decision_every": 4, "train.total_steps": 120, "train.checkpoint_every": 1000}),
+                tmp_path / "hold")
+    parts, meta = checkpoint.load(checkpoint.latest(run / "checkpoints"))
+    m = __import__("pandas").read_csv(run / "metrics.csv")
+    stored = len(parts["buffer"]["data"])
+    # one transition per 4 held steps; an episode's end closes its last (shorter) decision early
+    assert 120 / 4 <= stored <= 120 / 4 + len(m) + 1
+    agent = load_policy(run / "policy.pt", "vanilla-rl", 77, Config())
+    assert agent.cfg.decision_every == 4
+    from latent_mpc.harness.methods import PolicyController
+
+    ctl = PolicyController(agent)
+    ctl.reset()
+    rng = np.random.default_rng(0)
+    actions = [ctl(rng.normal(size=77).astype(np.float32) * 5, {}) for _ in range(8)]
+    assert all(np.array_equal(actions[i], actions[i - i % 4]) for i in range(8))
+    assert not np.array_equal(actions[0], actions[4])

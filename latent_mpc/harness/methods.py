@@ -21,7 +21,7 @@ import torch
 from baselines.oracle_mpc import hard_mpc, soft_mpc
 from latent_mpc.atomic import replacing, write_text
 from baselines.vanilla_rl import ControlGuard
-from latent_mpc.config import METHODS, Config, DecisionRanges, MPCConfig, replace_path
+from latent_mpc.config import METHODS, Config, ConfigError, DecisionRanges, MPCConfig, replace_path
 from latent_mpc.harness.latent_env import LatentMPCEnv
 from latent_mpc.learning.sac import SACAgent
 from latent_mpc.sim import RingRoadEnv
@@ -42,16 +42,23 @@ def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig) -> gym.Env:
 
 
 class PolicyController:
-    """A trained SAC policy as a controller (deterministic: the mode of the tanh-Gaussian)."""
+    """A trained SAC policy as a controller (deterministic: the mode of the tanh-Gaussian), deciding
+    every ``sac.decision_every`` steps and holding its action in between, as in training."""
 
     def __init__(self, agent: SACAgent):
         self.agent = agent
+        self.every = agent.cfg.decision_every
+        self._left, self._action = 0, None
 
     def reset(self) -> None:
-        """Stateless."""
+        """A new episode decides at its first step."""
+        self._left = 0
 
     def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        return self.agent.act(obs, deterministic=True)
+        if self._left == 0:
+            self._action, self._left = self.agent.act(obs, deterministic=True), self.every
+        self._left -= 1
+        return self._action
 
 
 def controller(method: str, env: gym.Env, cfg: Config, agent: SACAgent | None = None):
@@ -94,6 +101,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
+            "decision_every": agent.cfg.decision_every,
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
@@ -182,8 +190,12 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
     import dataclasses
 
     # files from before the unit box acted on the box itself
-    sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
-                              action_space=blob.get("action_space", "box"))
+    try:
+        sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
+                                  action_space=blob.get("action_space", "box"),
+                                  decision_every=blob.get("decision_every", 1))
+    except ConfigError as exc:
+        raise PolicyError(f"{path} describes an impossible learner: {exc}") from exc
     agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)
     try:
         agent.actor.load_state_dict(blob["actor"])

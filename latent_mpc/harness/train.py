@@ -147,11 +147,10 @@ class _Collector:
         self._reset(np.ones(self.workers, dtype=bool))
 
     def step(self, actions: np.ndarray):
-        """One step of every env: (obs, actions, rewards, next_obs, terminal, finished episode rows), or
-        None when a worker died (the pool is restarted; the episodes in flight are lost)."""
+        """One step of every env: (rewards, next_obs, terminal, done, finished episode rows), or None
+        when a worker died (the pool is restarted; the episodes in flight are lost)."""
         if self.vec is None:
             self.start()
-        obs = self.obs
         try:
             nxt, r, term, trunc, info = self.vec.step(actions)
         except WORKER_ERRORS as exc:
@@ -179,7 +178,7 @@ class _Collector:
         self.obs = nxt
         if done.any():
             self._reset(done)
-        return obs, actions, r, nxt, terminal, rows
+        return r, nxt, terminal, done, rows
 
     @staticmethod
     def _row(reason: str, mean_speed_mps: float, st: dict) -> dict:
@@ -286,20 +285,34 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     recent: list[bool] = []
     saved = step if resume else -1  # step of the newest checkpoint
     eval_seeds = [tc.eval_seed + i for i in range(tc.eval_episodes)]
+    n, hold, gamma = tc.workers, cfg.sac.decision_every, cfg.sac.gamma
+    held = np.zeros((n, len(low)), dtype=np.float32)  # each worker's current decision ...
+    left = np.zeros(n, dtype=int)  # ... the env steps it is still held for (0: decide now) ...
+    start_obs, ret, disc = np.zeros((n, obs_dim), dtype=np.float32), np.zeros(n), np.ones(n)  # ... its transition
     try:
         while step < tc.total_steps:
             if collector.vec is None:
                 collector.start()
-            n = collector.workers
-            if step < cfg.sac.init_random_steps:
-                actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
-            else:
-                actions = agent.act(collector.obs.reshape(n, -1), deterministic=False)
-            out_step = collector.step(actions)
+                left[:] = 0  # a (re)started pool begins new episodes: decide afresh
+            need = left == 0
+            if need.any():
+                if step < cfg.sac.init_random_steps:
+                    held[need] = rng.uniform(low, high, size=(int(need.sum()), len(low)))
+                else:
+                    held[need] = agent.act(collector.obs[need].reshape(-1, obs_dim), deterministic=False)
+                start_obs[need], ret[need], disc[need], left[need] = collector.obs[need], 0.0, 1.0, hold
+            out_step = collector.step(held)
             if out_step is None:
+                left[:] = 0
                 continue
-            o, a, r, o2, terminal, rows = out_step
-            agent.store(o, a, r, o2, terminal)
+            r, o2, terminal, done, rows = out_step
+            ret += disc * r
+            disc *= gamma
+            left -= 1
+            fin = (left == 0) | done
+            if fin.any():  # a decision's transition ends: after its held steps, or with its episode
+                agent.store(start_obs[fin], held[fin], ret[fin], o2[fin], terminal[fin])
+            left[done] = 0
             prev = step
             step += n
             ep_steps += n
@@ -339,6 +352,7 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                             next_ckpt, best, tc.keep_checkpoints)
                 if step < tc.total_steps:
                     collector.cut()  # what a resume from this checkpoint does first
+                    left[:] = 0
     finally:
         collector.close()
         eval_env.close()
