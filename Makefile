@@ -9,13 +9,13 @@ TRIALS ?= 100
 WORKERS ?= 2
 ARGS   ?=
 
-.PHONY: setup test demo compare train nets benchmark notebooks noise transfer clean soak examples
+.PHONY: setup test demo compare train study study-eval nets benchmark notebooks noise transfer clean soak examples
 
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -c requirements.lock -e ".[test]"
+	$(BIN)/pip install --quiet --disable-pip-version-check -c requirements.lock -e ".[test,ray]"
 	touch $(STAMP)
 
 test: setup
@@ -35,6 +35,23 @@ demo: setup
 # Train ours (or METHOD=vanilla-rl) with the paper's settings on full traffic (9 mixed participants).
 train: setup
 	$(BIN)/python -m latent_mpc train --method $(METHOD) --train.seed $(SEED) --train.workers $(WORKERS) $(ARGS)
+
+# The training study: every seed in SEEDS for ours and Vanilla-RL, one run each under runs/study/<method>-s<seed>
+# (a finished run is kept, an interrupted one resumed); study-eval runs each final and selected policy on Table I's
+# trials (runs/study/<run>/table1-<which>/).
+SEEDS ?= 0 1 2
+study: setup
+	@for m in ours vanilla-rl; do for s in $(SEEDS); do d=runs/study/$$m-s$$s; \
+	  if [ -f $$d/policy.pt ]; then echo "$$d is finished"; \
+	  elif [ -d $$d/checkpoints ]; then $(BIN)/python -m latent_mpc train --resume $$d || exit 1; \
+	  else $(BIN)/python -m latent_mpc train --method $$m --train.seed $$s --train.workers $(WORKERS) --out $$d $(ARGS) \
+	    || exit 1; fi; done; done
+
+study-eval: setup
+	@for d in runs/study/*-s*; do m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
+	  || echo --policy-vanilla); for w in policy best_policy; do [ -f $$d/table1-$$w/table.csv ] || \
+	  $(BIN)/python -m latent_mpc compare --methods $$m $$flag $$d/$$w.pt --trials $(TRIALS) --seed 1000 \
+	    --traffic simplified --workers $(WORKERS) --eval.log-steps false --out $$d/table1-$$w $(ARGS) || exit 1; done; done
 
 # Table I: all four methods on the same $(TRIALS) seeded trials of simplified traffic, shipped policies.
 compare: setup
@@ -71,7 +88,7 @@ examples: setup
 		--policy-vanilla $(EX)/train-vanilla/policy.pt --out $(EX)/transfer
 	rm -rf $(EX)/*/checkpoints $(EX)/*/best_policy.*
 
-# Execute the notebooks against the newest real runs under runs/ (falls back to the examples).
+# Execute the notebooks in place on the committed real results (analysis/results/), figures kept for readers.
 notebooks: setup
 	cd analysis && for nb in 0*.ipynb; do ../$(BIN)/jupyter-execute --inplace $$nb || exit 1; done
 

@@ -11,7 +11,8 @@ from latent_mpc.config import SOLVERS, TRAFFIC_MODES, TRAINABLE, Config, ConfigE
 
 #: Shortcut options and the config field each one sets: ``--traffic full`` is ``--traffic.mode full``.
 SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": "mpc.solver", "trials": "eval.trials",
-             "seed": "eval.seed", "workers": "eval.workers"}
+             "seed": "eval.seed", "workers": "eval.workers", "backend": "eval.backend",
+             "ray_address": "eval.ray_address"}
 
 
 def _given(ns: argparse.Namespace) -> dict[str, object]:
@@ -69,8 +70,25 @@ def _cmd_compare(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.compare import compare, format_table
 
     cfg = _eval_config(ns)
-    run = compare(cfg, ns.methods.split(","), _policies(ns), ns.out)
+    if ns.resume:
+        where = {"eval.backend", "eval.workers", "eval.ray_address"}
+        others = sorted(set(_given(ns)) - where)
+        others += ["--out"] if ns.out else []
+        others += [f"--{k.replace('_', '-')}" for k in ("policy_ours", "policy_vanilla") if getattr(ns, k)]
+        if others:
+            raise ConfigError(f"{others[0]}: --resume continues the run's stored configuration; only --backend, "
+                              f"--workers and --ray-address may be given with it (got {', '.join(others)})")
+    run = compare(cfg, ns.methods.split(","), _policies(ns), ns.out, ns.resume)
     print(format_table(__import__("pandas").read_csv(run / "table.csv")))
+    print(f"wrote {run}")
+
+
+def _cmd_sweep(ns: argparse.Namespace) -> None:
+    from latent_mpc.harness.sweep import parse_sets, sweep
+
+    seeds = [int(v) for v in ns.seeds.split(",")]
+    run = sweep(_eval_config(ns), ns.method, seeds, parse_sets(ns.set or []), ns.out)
+    print(__import__("pandas").read_csv(run / "aggregate.csv").to_string(index=False))
     print(f"wrote {run}")
 
 
@@ -115,7 +133,7 @@ def _cmd_ship(ns: argparse.Namespace) -> None:
     print(f"wrote {ship_policy(ns.run_dir, ns.which)}")
 
 
-def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
+def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
     p.add_argument("--traffic", choices=TRAFFIC_MODES, default=None,
@@ -123,9 +141,13 @@ def _eval_args(p: argparse.ArgumentParser, methods: str) -> None:
     p.add_argument("--solver", choices=SOLVERS, default=None,
                    help="MPC solver preset, applied to every MPC method alike")
     p.add_argument("--workers", type=int, default=None, help="worker processes (one SUMO each)")
-    p.add_argument("--methods", default=methods, help="comma-separated methods")
-    p.add_argument("--policy-ours", default=None, help="policy file of ours (default policies/ours.pt)")
-    p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
+    if methods is not None:  # commands that evaluate given policies (not sweep, which trains its own)
+        p.add_argument("--methods", default=methods, help="comma-separated methods")
+        p.add_argument("--policy-ours", default=None, help="policy file of ours (default policies/ours.pt)")
+        p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
+    p.add_argument("--backend", choices=("local", "ray"), default=None,
+                   help="shortcut for --eval.backend: local processes (default) or a Ray cluster")
+    p.add_argument("--ray-address", default=None, help="shortcut for --eval.ray-address (join this Ray cluster)")
     p.add_argument("--out", default=None, help="run directory")
     add_config_args(p, Config)
 
@@ -154,6 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("compare", allow_abbrev=False, help="Table I: all methods on the same seeded trials")
     _eval_args(c, "ours,vanilla-rl,hard-mpc,soft-mpc")
+    c.add_argument("--resume", default=None, help="continue this interrupted compare run directory (runs only the "
+                                                  "trials it lacks)")
     c.set_defaults(func=_cmd_compare)
 
     n = sub.add_parser("noise", allow_abbrev=False, help="Table III: success under uniform observation noise")
@@ -164,6 +188,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("transfer", allow_abbrev=False, help="transfer the policies to a larger vehicle")
     _eval_args(tr, "ours,vanilla-rl")
     tr.set_defaults(func=_cmd_transfer)
+
+    sw = sub.add_parser("sweep", allow_abbrev=False, help="train every --set combination x seed, then evaluate "
+                                                          "each policy on the same trials (sweep.csv, aggregate.csv)")
+    sw.add_argument("--method", choices=TRAINABLE, required=True, help="the method to train")
+    sw.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
+    sw.add_argument("--set", action="append", metavar="FIELD=V1,V2", help="a config field and the values to sweep "
+                    "(repeatable; the grid is their product), e.g. --set sac.lr=1e-4,3e-4")
+    _eval_args(sw, None)
+    sw.set_defaults(func=_cmd_sweep)
 
     rd = sub.add_parser("render", allow_abbrev=False, help="bird's-eye GIF/MP4/PNG of a logged episode")
     rd.add_argument("run_dir", help="a rollout or compare run directory (with steps.parquet)")

@@ -72,6 +72,15 @@ def config_from_args(cls: type, ns: argparse.Namespace, base: Any = None) -> Any
     return build(cls, overrides, base)
 
 
+def parse_value(cls: type, path: str, text: str) -> Any:
+    """The value of the field ``path`` of ``cls`` written as on the command line (a tuple's parts
+    separated by ':' here, since ',' separates a sweep's values); ConfigError for an unknown path."""
+    for p, _, tp in _walk(cls):
+        if p == path:
+            return _parser_for(tp)(text.replace(":", ",") if typing.get_origin(tp) is tuple else text)
+    raise ConfigError(f"{path}: unknown configuration field")
+
+
 def leaf_paths(cls: type) -> list[str]:
     """Dotted paths of every settable leaf field of ``cls`` (derived fields excluded)."""
     return [path for path, _, _ in _walk(cls)]

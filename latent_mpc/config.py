@@ -477,11 +477,17 @@ class EvalConfig:
     workers: int = F(1, "worker processes (one SUMO each) [-]")
     noise_pct: float = F(0.0, "uniform observation noise, percent of each feature's range (Table III) [%]")
     log_steps: bool = F(True, "write per-step Parquet logs (steps, vehicles) next to episodes.csv")
+    backend: Literal["local", "ray"] = F("local", "where jobs run: 'local' (this process, or eval.workers local "
+                                                  "processes) or 'ray' (a Ray cluster; pip install -e '.[ray]')")
+    ray_address: str = F("", "Ray cluster to join (e.g. 'auto' or 'HEAD_IP:6379'); '' starts a local Ray instance "
+                             "with eval.workers CPUs")
+    retries: int = F(3, "times the jobs of a dead worker are run again before the run stops with their names [-]")
 
     def __post_init__(self) -> None:
         _check(self.trials >= 1, "eval.trials", "must be >= 1", self.trials)
         _check(1 <= self.workers <= 64, "eval.workers", "must be in [1, 64]", self.workers)
         _check(0.0 <= self.noise_pct <= 100.0, "eval.noise_pct", "must be in [0, 100] %", self.noise_pct)
+        _check(self.retries >= 0, "eval.retries", "must be >= 0", self.retries)
 
 
 # ----------------------------------------------------------------------------------- top level

@@ -1,19 +1,18 @@
 """``compare``, ``noise`` and ``transfer``: evaluate methods on identical seeded trials; write the tables.
 
 Every method gets fresh controllers and the same trial seeds (trial i uses seed + i, so each trial
-starts identically for every method). Trials run in this process or in worker processes (one SUMO
-each); a worker that dies is reported, the pool is restarted and only its unfinished trials are run
-again, so no finished trial is lost.
+starts identically for every method). Trials run in jobs of CHUNK on ``eval.backend`` (this process
+or local worker processes, or a Ray cluster; see ``dispatch``); a worker that dies has only its
+unfinished trials run again, and ``compare --resume`` continues an interrupted comparison.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import json
 import logging
-import multiprocessing as mp
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ import pandas as pd
 
 from latent_mpc.atomic import replacing, write_text
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
+from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
 from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
@@ -101,55 +101,34 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     return rows, steps, veh
 
 
-def _jobs(methods: list[str], trials: int, seed: int) -> list[tuple[str, list[int], int]]:
-    return [(m, list(range(seed + i, seed + min(i + CHUNK, trials))), i) for m in methods
-            for i in range(0, trials, CHUNK)]
+def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None], label: str = "trials",
+                     store: JobStore | None = None) -> tuple[list[dict], list[pd.DataFrame], list[pd.DataFrame]]:
+    """All trials of all methods, in jobs of CHUNK trials on ``eval.backend``: (rows, step logs, vehicle logs).
 
-
-def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None],
-                     label: str = "trials") -> tuple[list[dict], list[pd.DataFrame], list[pd.DataFrame], int]:
-    """All trials of all methods: (rows, step logs, vehicle logs, worker restarts)."""
+    Rows come back in (method, trial) order whatever the backend and finishing order, so every
+    backend writes the same tables; with ``store``, finished jobs are kept for a resume.
+    """
     ev = cfg.eval
-    jobs = _jobs(methods, ev.trials, ev.seed)
-    results: dict[int, tuple] = {}
+    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfg, m, policies.get(m), list(range(ev.seed + i, ev.seed +
+                min(i + CHUNK, ev.trials))), i, ev.log_steps), size=min(CHUNK, ev.trials - i))
+            for m in methods for i in range(0, ev.trials, CHUNK)]
     progress = Progress(len(methods) * ev.trials, label)
-    restarts = 0
-    if ev.workers == 1:
-        try:
-            for k, (m, seeds, first) in enumerate(jobs):
-                results[k] = run_trials(cfg, m, policies.get(m), seeds, first, ev.log_steps)
-                progress.update(len(seeds), steps=sum(r["steps"] for r in results[k][0]), note=m)
-        finally:
-            release_env()
-    else:
-        pending = dict(enumerate(jobs))
-        while pending:
-            ctx = mp.get_context("spawn")
-            with cf.ProcessPoolExecutor(ev.workers, mp_context=ctx) as pool:
-                futs = {pool.submit(run_trials, cfg, m, policies.get(m), seeds, first, ev.log_steps): k
-                        for k, (m, seeds, first) in pending.items()}
-                try:
-                    for fut in cf.as_completed(futs):
-                        k = futs[fut]
-                        results[k] = fut.result()
-                        pending.pop(k)
-                        progress.update(len(jobs[k][1]), steps=sum(r["steps"] for r in results[k][0]),
-                                        note=jobs[k][0])
-                except cf.process.BrokenProcessPool as exc:
-                    restarts += 1
-                    log.warning(f"[{label}] a worker process died ({exc}); {len(pending)} unfinished job(s) are run "
-                                f"again in a new pool ({len(results)} finished job(s) kept)")
-                    if restarts > 5:
-                        raise RuntimeError(f"worker processes keep dying ({restarts} restarts); giving up with "
-                                           f"{len(results)} of {len(jobs)} jobs finished") from exc
+
+    def done(job: Job, result) -> None:
+        progress.update(job.size, steps=sum(r["steps"] for r in result[0]), note=job.args[1])
+
+    try:
+        results = run_jobs(jobs, ev.backend, ev.workers, ev.ray_address, ev.retries, store, done)
+    finally:
+        release_env()  # the in-process path used this process's SUMO
     rows, steps, veh = [], [], []
-    for k in sorted(results):
-        r, s, v = results[k]
+    for job in jobs:
+        r, s, v = results[job.key]
         rows += r
         if s is not None:
             steps.append(s)
             veh.append(v)
-    return rows, steps, veh, restarts
+    return rows, steps, veh
 
 
 def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
@@ -216,20 +195,38 @@ def _resolve_policy_ranges(cfg: Config, methods: list[str], policies: dict[str, 
     return with_policy_ranges(cfg, policies.get("ours") or default_policy("ours")) if "ours" in methods else cfg
 
 
-def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], out: str | Path | None) -> Path:
-    """The comparison of Table I; writes table.csv, table.md, episodes.csv and the step logs."""
-    for m in methods:
-        if m not in METHODS:
-            raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
-    cfg = _resolve_policy_ranges(cfg, methods, policies)
-    run = new_run_dir("compare", cfg.eval.seed, out)
-    write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods,
-                                             "policies": {m: str(policies.get(m) or default_policy(m))
-                                                          for m in methods if m in TRAINABLE}})
-    rows, steps, veh, restarts = evaluate_methods(cfg, methods, policies, "compare")
+def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], out: str | Path | None,
+            resume: str | Path | None = None) -> Path:
+    """The comparison of Table I; writes table.csv, table.md, episodes.csv and the step logs.
+
+    Finished jobs are kept under ``<run>/jobs/`` until the tables are written; ``resume`` (a run
+    directory) continues an interrupted comparison with its stored configuration, methods and
+    policies, running only the missing jobs.
+    """
+    if resume:
+        run = Path(resume)
+        from latent_mpc.harness.train import stored_config
+
+        info = json.loads((run / "run.json").read_text())
+        backend = (cfg.eval.backend, cfg.eval.workers, cfg.eval.ray_address)  # where it runs may change
+        cfg = stored_config(run)
+        for path, value in zip(("eval.backend", "eval.workers", "eval.ray_address"), backend):
+            cfg = replace_path(cfg, path, value)
+        methods, policies = info["methods"], info["policies"]
+        log.info(f"[compare] --resume continues {run} ({', '.join(methods)}) with its stored configuration")
+    else:
+        for m in methods:
+            if m not in METHODS:
+                raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
+        cfg = _resolve_policy_ranges(cfg, methods, policies)
+        run = new_run_dir("compare", cfg.eval.seed, out)
+        policies = {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
+        write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, "policies": policies})
+    rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
     table = summarize(rows, cfg.eval.seed)
-    _write(run, rows, steps, veh, table, {"worker_restarts": restarts})
+    _write(run, rows, steps, veh, table, {})
     write_text(run / "table.md", format_table(table) + "\n")
+    shutil.rmtree(run / "jobs")  # everything is in the tables now
     return run
 
 
@@ -244,7 +241,7 @@ def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dic
         c = replace_path(cfg, "eval.log_steps", False)
         for path, value in overrides.items():
             c = replace_path(c, path, value)
-        rows, _, _, _ = evaluate_methods(c, methods, policies, f"{column} {label}")
+        rows, _, _ = evaluate_methods(c, methods, policies, f"{column} {label}")
         for r in rows:
             r[column] = label
         all_rows += rows

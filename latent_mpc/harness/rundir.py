@@ -17,7 +17,7 @@ from latent_mpc.config import to_dict
 REPO = Path(__file__).resolve().parents[2]
 RUNS = REPO / "runs"
 PACKAGES = ("latent-mpc", "libsumo", "eclipse-sumo", "sumolib", "casadi", "torch", "torchrl", "tensordict",
-            "gymnasium", "numpy", "pandas", "pyarrow", "matplotlib")
+            "gymnasium", "numpy", "pandas", "pyarrow", "matplotlib", "ray")
 
 
 def git_revision() -> str:

@@ -1,0 +1,91 @@
+"""Backends and resumable tables: Ray (a local cluster of 2 worker processes) writes the same tables as
+the local pool, survives a killed worker, a SIGKILLed compare resumes to the uninterrupted table, and a
+2-seed x 2-setting sweep trains and evaluates end to end."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from latent_mpc.cli import main
+from latent_mpc.harness import compare as C
+
+SMALL = ["--episode.max-steps", "30", "--trials", "12", "--seed", "40", "--workers", "2",
+         "--methods", "vanilla-rl,hard-mpc"]
+TIMING = ["wall_s", "solve_time_mean_s"]
+SOLVE_TIMING = ["solve_time_mean_s", "solve_time_median_s", "solve_time_p95_s"]
+
+
+def _tables(run):
+    ep = pd.read_csv(run / "episodes.csv").drop(columns=TIMING)
+    tab = pd.read_csv(run / "table.csv").drop(columns=SOLVE_TIMING)
+    return ep, tab
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local") / "cmp"
+    assert main(["compare", *SMALL, "--eval.log-steps", "false", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_ray_gives_the_local_tables_even_when_a_worker_is_killed(local_run, tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.setenv(C.FAULT_SEED_ENV, "51")  # trial 11 of 12: the worker running it exits
+    monkeypatch.setenv(C.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    out = tmp_path / "cmp"
+    assert main(["compare", *SMALL, "--eval.log-steps", "false", "--backend", "ray", "--out", str(out)]) == 0
+    assert (tmp_path / "killed").exists()  # a Ray worker process really died mid-run
+    for a, b in zip(_tables(out), _tables(local_run)):
+        pd.testing.assert_frame_equal(a, b)
+    assert len(pd.read_csv(out / "episodes.csv")) == 24 and not (out / "jobs").exists()
+
+
+@pytest.mark.slow
+def test_a_sigkilled_compare_resumes_to_the_uninterrupted_table(local_run, tmp_path):
+    out = tmp_path / "cmp"
+    cmd = [sys.executable, "-m", "latent_mpc", "compare", *SMALL, "--eval.log-steps", "false", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    t0 = time.monotonic()
+    while not list((out / "jobs").glob("*.pkl")):
+        assert proc.poll() is None and time.monotonic() - t0 < 300, "the compare ended before it could be killed"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    kept = len(list((out / "jobs").glob("*.pkl")))
+    assert 1 <= kept < 6 and not (out / "table.csv").exists()
+    assert main(["compare", "--resume", str(out), "--workers", "2"]) == 0
+    for a, b in zip(_tables(out), _tables(local_run)):
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_resume_refuses_other_settings(local_run, capsys):
+    assert main(["compare", "--resume", str(local_run), "--trials", "3"]) == 2
+    assert "--resume continues" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_two_seed_two_setting_sweep_trains_and_evaluates(tmp_path):
+    pytest.importorskip("ray")
+    tiny = ["--train.total-steps", "90", "--sac.init-random-steps", "60", "--sac.update-every", "30",
+            "--sac.updates-per-round", "3", "--sac.batch-size", "32", "--train.eval-every", "90",
+            "--train.eval-episodes", "1", "--train.checkpoint-every", "1000", "--episode.max-steps", "30",
+            "--train.threads", "1"]
+    out = tmp_path / "sweep"
+    args = ["sweep", "--method", "vanilla-rl", "--seeds", "0,1", "--set", "sac.lr=1e-4,3e-4", "--trials", "2",
+            "--workers", "2", "--backend", "ray", "--out", str(out), *tiny]
+    assert main(args) == 0
+    table = pd.read_csv(out / "sweep.csv")
+    assert len(table) == 4 and set(table["sac.lr"]) == {1e-4, 3e-4} and set(table.seed) == {0, 1}
+    assert table.final_test_success_pct.between(0, 100).all() and table.selected_test_success_pct.notna().all()
+    assert all((out / r / "policy.pt").exists() and (out / r / "evals.csv").exists() for r in table.run)
+    agg = pd.read_csv(out / "aggregate.csv")
+    assert len(agg) == 4 and (agg.seeds == 2).all()  # 2 settings x (final, selected), each over 2 seeds
+    mtimes = {r: (out / r / "policy.pt").stat().st_mtime for r in table.run}
+    assert main(args) == 0  # started again: finished runs are kept, not retrained
+    assert mtimes == {r: (out / r / "policy.pt").stat().st_mtime for r in table.run}
