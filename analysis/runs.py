@@ -18,12 +18,15 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
-KINDS = ("train", "compare", "noise", "transfer")
+KINDS = ("train", "compare", "steps", "noise", "transfer")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
-#: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from.
-RESULTS = {"train": "train-recipe", "compare": "compare-table1", "noise": "noise-100", "transfer": "transfer-100"}
+#: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from. ``steps`` is a
+#: small comparison with per-step logs (Table I's first trials), small enough to commit.
+RESULTS = {"train": "train-recipe", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-100",
+           "transfer": "transfer-100"}
 SHIPPED_TRAIN_RUN = "ours-s0"
-_MARKER = {"train": "metrics.csv", "compare": "table.csv", "noise": "table.csv", "transfer": "table.csv"}
+_MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
+           "transfer": "table.csv"}
 
 
 def _examples() -> bool:
@@ -31,7 +34,7 @@ def _examples() -> bool:
 
 
 def pick(kind: str) -> Path:
-    """Run directory of ``kind`` (train | compare | noise | transfer) for a notebook to show."""
+    """Run directory of ``kind`` (train | compare | steps | noise | transfer) for a notebook to show."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}")
     env = os.environ.get(f"LATENT_MPC_{kind.upper()}_RUN")
@@ -40,7 +43,7 @@ def pick(kind: str) -> Path:
     real = RESULTS_DIR / RESULTS[kind] / (SHIPPED_TRAIN_RUN if kind == "train" else "")
     if not _examples() and (real / _MARKER[kind]).exists():
         return real
-    return EXAMPLES / kind
+    return EXAMPLES / ("compare" if kind == "steps" else kind)
 
 
 def train_runs() -> dict[str, Path]:
@@ -104,3 +107,12 @@ def references_vs_traffic(run: Path, method: str = "ours") -> pd.DataFrame:
     s["y_ego"] = s.y
     s["situation"] = np.where(s.gap_ahead > 30.0, "free", "following")
     return s[["episode", "t", "dx_ref", "y_ref", "y_ego", "psi_ref", "v_ref", "gap_ahead", "situation", "v"]]
+
+
+def lane_change_episode(ref: pd.DataFrame) -> int:
+    """The episode (of a :func:`references_vs_traffic` table) whose ego moved farthest sideways: an
+    overtake, where the learned y_ref should lead the ego into the free lane."""
+    if not len(ref):
+        return 0
+    span = ref.groupby("episode").y_ego.agg(lambda y: y.max() - y.min())
+    return int(span.idxmax())

@@ -301,11 +301,12 @@ SOLVERS = typing.get_args(Solver)
 class DecisionRanges:
     """Lower/upper bounds of the decision vector z (Table II)."""
 
-    x_ref_m: tuple[float, float] = F((-40.0, 20.0), "x_ref, an offset added to the current x [m]")
-    y_ref_m: tuple[float, float] = F((-15.0, 15.0), "y_ref, lateral reference [m]")
-    psi_ref_rad: tuple[float, float] = F((-math.pi / 2, math.pi / 2), "psi_ref [rad]")
-    v_ref_mps: tuple[float, float] = F((-10.0, 20.0), "v_ref [m/s]")
-    q_ref: tuple[float, float] = F((0.0, 50.0), "Q_ref entries, proportions of Q_x [-]")
+    x_ref_m: tuple[float, float] = F((-40.0, 20.0), "x_ref, an offset added to the current x (Table II) [m]")
+    y_ref_m: tuple[float, float] = F((-3.5, 3.5), "y_ref, lateral reference: the outer lane centres of the ring "
+                                                  "(Table II: -15, 15, mostly off our 10.5 m road) [m]")
+    psi_ref_rad: tuple[float, float] = F((-0.2, 0.2), "psi_ref (Table II: -pi/2, pi/2) [rad]")
+    v_ref_mps: tuple[float, float] = F((0.0, 10.0), "v_ref: the ego's speed range (Table II: -10, 20) [m/s]")
+    q_ref: tuple[float, float] = F((0.0, 50.0), "Q_ref entries, proportions of Q_x (Table II) [-]")
 
     def low_high(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(low, high) of the 8-D z in the order (x, y, psi, v, Qx, Qy, Qpsi, Qv)."""
@@ -408,10 +409,11 @@ class SACConfig:
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
-    updates_per_round: int = F(50, "gradient steps per update round [-]")
-    decision_every: int = F(1, "env steps each policy action is held (the MPC still replans every step with it); "
+    updates_per_round: int = F(10, "gradient steps per update round: one per decision with decision_every 5 "
+                                    "(paper: 50, one per env step) [-]")
+    decision_every: int = F(5, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
-                               "policy file keeps it, so evaluation holds alike (paper: 1) [steps]")
+                               "policy file keeps it, so evaluation holds alike (paper: 1, a new z every 0.1 s) [steps]")
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
