@@ -32,9 +32,12 @@ demo: setup
 	$(BIN)/python -m latent_mpc render runs/demo --episode 0 --out runs/demo/episode0.gif --every 3
 	$(BIN)/python -m latent_mpc render runs/demo --episode 0 --keyframes 5,15,25,35 --out runs/demo/keyframes.png
 
-# Train ours (or METHOD=vanilla-rl) with the paper's settings on full traffic (9 mixed participants).
+# Train ours (or METHOD=vanilla-rl) with the recipe (README: Learning), 35k env steps on Table I's traffic
+# (TRAFFIC=full for the 9 mixed participants); evaluations on validation seeds 100000+.
+TRAFFIC ?= simplified
 train: setup
-	$(BIN)/python -m latent_mpc train --method $(METHOD) --train.seed $(SEED) --train.workers $(WORKERS) $(ARGS)
+	$(BIN)/python -m latent_mpc train --method $(METHOD) --traffic $(TRAFFIC) --train.seed $(SEED) \
+		--train.workers $(WORKERS) $(ARGS)
 
 # The training study: every seed in SEEDS for ours and Vanilla-RL, one run each under runs/study/<method>-s<seed>
 # (a finished run is kept, an interrupted one resumed); study-eval runs each final and selected policy on Table I's
@@ -44,7 +47,8 @@ study: setup
 	@for m in ours vanilla-rl; do for s in $(SEEDS); do d=runs/study/$$m-s$$s; \
 	  if [ -f $$d/policy.pt ]; then echo "$$d is finished"; \
 	  elif [ -d $$d/checkpoints ]; then $(BIN)/python -m latent_mpc train --resume $$d || exit 1; \
-	  else $(BIN)/python -m latent_mpc train --method $$m --train.seed $$s --train.workers $(WORKERS) --out $$d $(ARGS) \
+	  else $(BIN)/python -m latent_mpc train --method $$m --traffic $(TRAFFIC) --train.seed $$s \
+	    --train.workers $(WORKERS) --out $$d $(ARGS) \
 	    || exit 1; fi; done; done
 
 study-eval: setup

@@ -99,9 +99,10 @@ def references_vs_traffic(run: Path, method: str = "ours") -> pd.DataFrame:
     """
     s = steps(run)
     s = s[(s.method == method) & np.isfinite(s.x_ref)].copy()
-    lidar = [c for c in s.columns if c.startswith("lidar_")]
-    n = len(lidar)
-    centre = [f"lidar_{i}" for i in range(n) if abs(-90 + 180 * i / max(n - 1, 1)) <= 5]
+    lid = config(run)["env"]["lidar"]
+    n, fov = lid["beams"], lid["fov_deg"]  # a committed log may keep only the centre beams
+    centre = [f"lidar_{i}" for i in range(n) if abs(-fov / 2 + fov * i / max(n - 1, 1)) <= 5]
+    centre = [c for c in centre if c in s.columns]
     s["gap_ahead"] = s[centre].min(axis=1)
     s["dx_ref"] = s.x_ref - s.x
     s["y_ego"] = s.y

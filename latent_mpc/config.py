@@ -411,9 +411,10 @@ class SACConfig:
     update_every: int = F(50, "env steps between update rounds [steps]")
     updates_per_round: int = F(10, "gradient steps per update round: one per decision with decision_every 5 "
                                     "(paper: 50, one per env step) [-]")
-    decision_every: int = F(5, "env steps each policy action is held (the MPC still replans every step with it); "
+    decision_every: int = F(0, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
-                               "policy file keeps it, so evaluation holds alike (paper: 1, a new z every 0.1 s) [steps]")
+                               "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
+                               "reference held 0.5 s), 1 for vanilla-rl (its controls); paper: 1 [steps]")
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
@@ -439,7 +440,8 @@ class SACConfig:
         _check(all(r in ends for r in reasons), "sac.terminal_reasons",
                f"must be a comma list of {', '.join(ends)}", self.terminal_reasons)
         _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
-        _check(1 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100]", self.decision_every)
+        _check(0 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100], or 0 for the method's",
+               self.decision_every)
         _check(self.alpha_init > 0 and self.alpha_min >= 0, "sac.alpha_init", "need alpha_init > 0, alpha_min >= 0",
                (self.alpha_init, self.alpha_min))
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
@@ -523,6 +525,14 @@ class Config:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mpc", dataclasses.replace(self.mpc, dt_s=self.env.step_s, ego=self.env.ego))
+
+
+
+def with_decision_every(cfg: Config) -> Config:
+    """``cfg`` with ``sac.decision_every`` = 0 resolved to its method's interval (ours 5, vanilla-rl 1)."""
+    if cfg.sac.decision_every:
+        return cfg
+    return replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
 
 
 #: Fields the CLI does not expose because they are derived from others.

@@ -47,7 +47,7 @@ class PolicyController:
 
     def __init__(self, agent: SACAgent):
         self.agent = agent
-        self.every = agent.cfg.decision_every
+        self.every = agent.every
         self._left, self._action = 0, None
 
     def reset(self) -> None:
@@ -101,7 +101,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
-            "decision_every": agent.cfg.decision_every,
+            "decision_every": agent.every,
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:

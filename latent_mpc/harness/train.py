@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from latent_mpc.atomic import replacing
-from latent_mpc.config import Config, replace_path
+from latent_mpc.config import Config, replace_path, with_decision_every
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.methods import PolicyController, method_env, save_policy
 from latent_mpc.harness.progress import Progress
@@ -249,6 +249,7 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
             cfg = replace_path(cfg, "train.total_steps", total_steps)
     elif cfg is None:
         raise ValueError("train() needs a config, or a run directory to resume")
+    cfg = with_decision_every(cfg)
     tc = cfg.train
     torch.set_num_threads(tc.threads)
     if not resume:

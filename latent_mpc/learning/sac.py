@@ -97,7 +97,8 @@ class SACAgent:
         self.loss = SACLoss(self.actor, self.qvalue, num_qvalue_nets=2, loss_function="l2",
                             alpha_init=cfg.alpha_init, min_alpha=cfg.alpha_min or None,
                             action_spec=self.action_spec, delay_qvalue=True)
-        self.loss.make_value_estimator(gamma=cfg.gamma ** cfg.decision_every)  # one transition per decision
+        self.every = max(1, cfg.decision_every)  # env steps per decision (0, not resolved to a method: 1)
+        self.loss.make_value_estimator(gamma=cfg.gamma ** self.every)  # one transition per decision
         self.target_update = SoftUpdate(self.loss, tau=cfg.tau)
         self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=cfg.lr)
         self.opt_q = torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=cfg.lr)
