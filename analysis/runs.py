@@ -22,8 +22,8 @@ KINDS = ("train", "compare", "steps", "noise", "transfer")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
 #: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from. ``steps`` is a
 #: small comparison with per-step logs (Table I's first trials), small enough to commit.
-RESULTS = {"train": "train-recipe", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-100",
-           "transfer": "transfer-100"}
+RESULTS = {"train": "train-recipe", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-recipe",
+           "transfer": "transfer-recipe"}
 SHIPPED_TRAIN_RUN = "ours-s0"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv"}
