@@ -67,12 +67,11 @@ def _cmd_train(ns: argparse.Namespace) -> None:
 
 
 def _cmd_compare(ns: argparse.Namespace) -> None:
-    from latent_mpc.harness.compare import compare, format_table
+    from latent_mpc.harness.compare import RESUME_MAY_CHANGE, compare, format_table
 
     cfg = _eval_config(ns)
     if ns.resume:
-        where = {"eval.backend", "eval.workers", "eval.ray_address"}
-        others = sorted(set(_given(ns)) - where)
+        others = sorted(set(_given(ns)) - set(RESUME_MAY_CHANGE))
         others += ["--out"] if ns.out else []
         others += [f"--{k.replace('_', '-')}" for k in ("policy_ours", "policy_vanilla") if getattr(ns, k)]
         if others:

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 POLICY_DIR = REPO / "policies"
 CHUNK = 5  # trials per worker job
+#: What a resumed comparison may change: where it runs, not what it computes.
+RESUME_MAY_CHANGE = ("eval.backend", "eval.workers", "eval.ray_address")
 #: A larger vehicle for the transfer study (a police-car-like sedan): longer, wider, longer wheelbase.
 TRANSFER_EGO = {"length_m": 5.1, "width_m": 2.0, "wheelbase_m": 3.05, "throttle_gain_mps2": 3.5,
                 "brake_gain_mps2": 7.0}
@@ -208,9 +210,9 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
         from latent_mpc.harness.train import stored_config
 
         info = json.loads((run / "run.json").read_text())
-        backend = (cfg.eval.backend, cfg.eval.workers, cfg.eval.ray_address)  # where it runs may change
+        where = {path: getattr(cfg.eval, path.split(".")[1]) for path in RESUME_MAY_CHANGE}
         cfg = stored_config(run)
-        for path, value in zip(("eval.backend", "eval.workers", "eval.ray_address"), backend):
+        for path, value in where.items():
             cfg = replace_path(cfg, path, value)
         methods, policies = info["methods"], info["policies"]
         log.info(f"[compare] --resume continues {run} ({', '.join(methods)}) with its stored configuration")

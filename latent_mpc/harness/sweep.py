@@ -108,7 +108,7 @@ def sweep(cfg: Config, method: str, seeds: list[int], settings: dict[str, list[s
     ``eval.trials`` trials from ``eval.seed``, write sweep.csv and aggregate.csv."""
     base = replace_path(cfg, "train.method", method)
     combos = [dict(zip(settings, values)) for values in itertools.product(*settings.values())] or [{}]
-    runs: list[tuple[dict, int, Config, str]] = []
+    configs: list[tuple[dict, Config]] = []  # every setting checked before anything is written
     for setting in combos:
         c = base
         for path, text in setting.items():
@@ -116,8 +116,7 @@ def sweep(cfg: Config, method: str, seeds: list[int], settings: dict[str, list[s
                 c = replace_path(c, path, parse_value(Config, path, text))
             except ValueError as exc:  # a ConfigError, or a value its type cannot parse
                 raise ConfigError(f"--set {path}={text}: {exc}") from exc
-        for seed in seeds:
-            runs.append((setting, seed, replace_path(c, "train.seed", seed), ""))
+        configs.append((setting, c))
     if out and (Path(out) / "run.json").exists():  # the same sweep started again: finish what is missing
         root = Path(out)
         log.info(f"[sweep] continuing {root}: finished runs are kept, interrupted ones resume")
@@ -125,7 +124,8 @@ def sweep(cfg: Config, method: str, seeds: list[int], settings: dict[str, list[s
         root = new_run_dir("sweep", seeds[0], out)
         write_run_info(root, base, seeds[0], {"kind": "sweep", "method": method, "seeds": seeds,
                                               "settings": settings})
-    runs = [(st, sd, c, str(root / _run_name(method, st, sd))) for st, sd, c, _ in runs]
+    runs = [(st, sd, replace_path(c, "train.seed", sd), str(root / _run_name(method, st, sd)))
+            for st, c in configs for sd in seeds]
     ev = base.eval
     jobs = [Job(Path(r).name, _train_job, (c, r), cpus=c.train.workers + 1) for _, _, c, r in runs]
     log.info(f"[sweep] {len(jobs)} training run(s) on the {ev.backend} backend")

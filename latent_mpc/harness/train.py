@@ -148,9 +148,7 @@ class _Collector:
 
     def step(self, actions: np.ndarray):
         """One step of every env: (rewards, next_obs, terminal, done, finished episode rows), or None
-        when a worker died (the pool is restarted; the episodes in flight are lost)."""
-        if self.vec is None:
-            self.start()
+        when a worker died (the pool is restarted; the episodes in flight are lost). Needs :meth:`start`."""
         try:
             nxt, r, term, trunc, info = self.vec.step(actions)
         except WORKER_ERRORS as exc:
