@@ -1,60 +1,84 @@
-"""Data-collection steps/s with 1 worker (env in this process) vs N worker processes (one SUMO each).
+"""Training throughput: env steps/s and SAC updates/s of the training loop's collection with 1 and 2
+worker processes (one SUMO each), learning off, learning after each step (serial) and learning while
+the workers step (overlapped, as ``train`` does).
 
-Uniformly random actions, as in SAC's exploration phase, for ours (every step solves the MPC) and for
-vanilla-rl (no MPC). Prints median and p95 of steps/s over repeats and the parallel speed-up.
-Run: ``.venv/bin/python benchmarks/collection.py [--steps 300] [--repeats 3] [--workers 2]``.
+Uniformly random actions (SAC's exploration phase) for ours (every env step solves the MPC) and
+Vanilla-RL; the learner does ``--updates-per-step`` gradient steps per env step on a pre-filled
+buffer (the recipe: 1 for Vanilla-RL's per-step transitions, 0.2 for ours' 5-step decisions).
+Prints the median and p5 over repeats.
+Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
+import torch
 
 from latent_mpc.config import Config, replace_path
 from latent_mpc.harness.train import _Collector, _EnvFactory
+from latent_mpc.learning.sac import SACAgent
+
+UPS = {"ours": 0.2, "vanilla-rl": 1.0}  # the recipe's updates per env step
 
 
-def rate(method: str, workers: int, steps: int, seed: int) -> float:
+def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
+    """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
     cfg = replace_path(replace_path(Config(), "train.method", method), "train.workers", workers)
-    col = _Collector(cfg, _EnvFactory(cfg), seed, 0)
-    probe = col.env if col.env is not None else _EnvFactory(cfg)()
-    low, high = probe.action_space.low, probe.action_space.high
-    if col.env is None:
-        probe.close()
+    probe = _EnvFactory(cfg)()
+    low, high, dim = probe.action_space.low, probe.action_space.high, probe.observation_space.shape[0]
+    obs_range = probe.unwrapped.feature_ranges()
+    probe.close()
+    agent = SACAgent(dim, low, high, cfg.sac, seed, obs_range=obs_range)
     rng = np.random.default_rng(seed)
-    if workers == 1:
-        col.reset_single()
-    else:
-        col._start_vec()
-    n, t0 = 0, time.perf_counter()
-    while n < steps:
-        if workers == 1 and col.obs is None:
-            col.reset_single()
-        out = col.step(rng.uniform(low, high, size=(workers, len(low))).astype(np.float32))
-        n += workers if out is not None else 0
-    dt = time.perf_counter() - t0
-    col.close()
-    if col.env is not None:
-        col.env.close()
-    return n / dt
+    n0 = 2000
+    agent.store(rng.uniform(*obs_range, size=(n0, dim)), rng.uniform(low, high, size=(n0, len(low))),
+                rng.normal(size=n0), rng.uniform(*obs_range, size=(n0, dim)), rng.random(n0) < 0.02)
+    agent.update(5)
+    col = _Collector(cfg, _EnvFactory(cfg), seed, 0)
+    col.start()
+    ups = 0.0 if mode == "collect" else UPS[method]
+    n, done_updates, t0 = 0, 0, time.perf_counter()
+    try:
+        while n < steps:
+            owed = math.floor(n * ups) - done_updates
+            col.send(rng.uniform(low, high, size=(workers, len(low))).astype(np.float32))
+            if mode == "overlap" and owed > 0:
+                agent.update(owed)
+                done_updates += owed
+            out = col.receive()
+            if mode == "serial" and owed > 0:
+                agent.update(owed)
+                done_updates += owed
+            n += workers if out is not None else 0
+        dt = time.perf_counter() - t0
+    finally:
+        col.close()
+    return n / dt, done_updates / dt
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
-    print("| method | workers | median steps/s | p5 steps/s | speed-up |\n|---|---|---|---|---|")
+    torch.set_num_threads(args.threads)
+    print(f"{args.repeats} repeats x {args.steps} env steps, torch threads {args.threads}")
+    print("| method | workers | learning | env steps/s (median, p5) | updates/s | vs serial |\n|---|---|---|---|---|---|")
     for method in ("ours", "vanilla-rl"):
-        base = None
-        for w in (1, args.workers):
-            r = np.array([rate(method, w, args.steps, k) for k in range(args.repeats)])
-            base = base or float(np.median(r))
-            print(f"| {method} | {w} | {np.median(r):.1f} | {np.percentile(r, 5):.1f} | "
-                  f"{np.median(r) / base:.2f}x |")
+        for w in (1, 2):
+            serial = None
+            for mode in ("collect", "serial", "overlap"):
+                r = np.array([rates(method, w, args.steps, mode, k) for k in range(args.repeats)])
+                med = float(np.median(r[:, 0]))
+                serial = med if mode == "serial" else serial
+                rel = f"{med / serial:.2f}x" if mode == "overlap" else ("1" if mode == "serial" else "-")
+                print(f"| {method} | {w} | {mode} | {med:.1f}, {np.percentile(r[:, 0], 5):.1f} | "
+                      f"{np.median(r[:, 1]):.1f} | {rel} |", flush=True)
 
 
 if __name__ == "__main__":

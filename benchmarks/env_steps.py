@@ -1,6 +1,13 @@
-"""Environment steps/s without any MPC (full traffic: 9 participants, lidar on), and lidar scan time.
+"""``RingRoadEnv.step()`` against SUMO's floor, measured in the same run on the same simulation.
 
-Prints median and p95 over repeats. Run: ``.venv/bin/python benchmarks/env_steps.py [--repeats R]``.
+Floor: what every environment of this kind pays per step -- libsumo ``moveToXY`` of the ego,
+``simulationStep`` and reading the subscriptions. Env: the time inside ``RingRoadEnv.step()``
+(full traffic, lidar on, the keep-lane controller driving; the controller's own time excluded),
+with the participants' oracle built (as Hard/Soft-MPC and the episode logs use it) and without
+(as training ours and Vanilla-RL use it). Each repeat times a block of env steps and then a block
+of floor steps from the same state; medians and p95 of the per-repeat rates and their ratio.
+
+Run: ``.venv/bin/python benchmarks/env_steps.py [--repeats 7] [--steps 1500]``.
 """
 
 from __future__ import annotations
@@ -18,45 +25,76 @@ from latent_mpc.sim import RingRoadEnv  # noqa: E402
 from latent_mpc.sim.controllers import KeepLane  # noqa: E402
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=2000)
-    args = ap.parse_args()
-    env = RingRoadEnv(EnvConfig())
-    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
-    rates, scans, sumo = [], [], []
-    obs, info = env.reset(seed=0)
-    for rep in range(args.repeats):
-        n, t0 = 0, time.perf_counter()
-        while n < args.steps:
-            obs, _, term, trunc, info = env.step(ctl(obs, info))
-            n += 1
-            if term or trunc:
-                obs, info = env.reset(seed=rep * 1000 + n)
-                ctl.reset()
-        rates.append(n / (time.perf_counter() - t0))
-        boxes = np.column_stack([info["oracle"][:, 3:6], info["oracle"][:, 7:9]])
+def env_rate(env: RingRoadEnv, ctl: KeepLane, steps: int, seed: int) -> tuple[float, list[float]]:
+    """Steps/s inside env.step() over ``steps`` steps (resets not timed), and the lidar scan times."""
+    obs, info = env.reset(seed=seed)
+    ctl.reset()
+    busy, n = 0.0, 0
+    while n < steps:
+        a = ctl(obs, info)
+        t = time.perf_counter()
+        obs, _, term, trunc, info = env.step(a)
+        busy += time.perf_counter() - t
+        n += 1
+        if term or trunc:
+            obs, info = env.reset(seed=seed + n)
+            ctl.reset()
+    boxes = np.column_stack([info["oracle"][:, 3:6], info["oracle"][:, 7:9]]) if "oracle" in info else None
+    scans = []
+    if boxes is not None:
         X, Y, yaw, _ = info["ego_global"]
         for _ in range(200):
             t = time.perf_counter()
             env.lidar.scan(X, Y, yaw, boxes)
             scans.append(time.perf_counter() - t)
-        for _ in range(200):
-            t = time.perf_counter()
-            env.sim.move_ego(X, Y, yaw, env.cfg.ego.length_m)
-            env.sim.step()
-            sumo.append(time.perf_counter() - t)
-        env.state[:2] = [X, Y]  # the ego stayed where it was: keep the env's state consistent
-        obs, info = env.reset(seed=rep)
-        ctl.reset()
-    env.close()
-    r = np.array(rates)
-    print(f"env steps/s (keep-lane, full traffic, lidar 73 beams): median {np.median(r):.0f}, "
-          f"p5 {np.percentile(r, 5):.0f} over {args.repeats} x {args.steps} steps")
+    return n / busy, scans
+
+
+def floor_rate(env: RingRoadEnv, steps: int, seed: int) -> float:
+    """Steps/s of moveToXY (ego held in place) + simulationStep + reading the subscriptions."""
+    env.reset(seed=seed)
+    X, Y, yaw, _ = env.state
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.sim.move_ego(X, Y, yaw, env.cfg.ego.length_m)
+        env.sim.step()
+        env.sim.read()
+    return steps / (time.perf_counter() - t)
+
+
+def stats(x: list[float]) -> str:
+    return f"median {np.median(x):,.0f}, p95 {np.percentile(x, 95):,.0f}, p5 {np.percentile(x, 5):,.0f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--steps", type=int, default=1500)
+    args = ap.parse_args()
+    env = RingRoadEnv(EnvConfig())
+    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+    with_oracle, without, floor, scans = [], [], [], []
+    try:
+        for rep in range(args.repeats):
+            env.oracle = True
+            r, s = env_rate(env, ctl, args.steps, 1000 * rep)
+            with_oracle.append(r)
+            scans += s
+            env.oracle = False
+            without.append(env_rate(env, ctl, args.steps, 1000 * rep)[0])
+            env.oracle = True
+            floor.append(floor_rate(env, args.steps // 2, 1000 * rep))
+    finally:
+        env.close()
+    f = np.array(floor)
+    print(f"{args.repeats} repeats x {args.steps} steps, full traffic (9 participants), lidar 73 beams")
+    print("| what | steps/s | ratio to the floor (median of per-repeat ratios) |\n|---|---|---|")
+    print(f"| SUMO floor: moveToXY + simulationStep + subscriptions | {stats(floor)} | 1 |")
+    for name, r in (("env.step(), oracle built (Hard/Soft-MPC, logs)", with_oracle),
+                    ("env.step(), no oracle (training ours / Vanilla-RL)", without)):
+        ratio = np.array(r) / f
+        print(f"| {name} | {stats(r)} | {np.median(ratio):.2f}x (p5 {np.percentile(ratio, 5):.2f}x) |")
     print(f"lidar scan: median {np.median(scans) * 1e6:.0f} us, p95 {np.percentile(scans, 95) * 1e6:.0f} us")
-    print(f"SUMO moveToXY + simulationStep alone: median {np.median(sumo) * 1e6:.0f} us, "
-          f"p95 {np.percentile(sumo, 95) * 1e6:.0f} us  (= {1 / np.median(sumo):.0f} steps/s ceiling)")
 
 
 if __name__ == "__main__":

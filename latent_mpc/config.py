@@ -409,8 +409,8 @@ class SACConfig:
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
-    updates_per_round: int = F(10, "gradient steps per update round: one per decision with decision_every 5 "
-                                    "(paper: 50, one per env step) [-]")
+    updates_per_round: int = F(50, "gradient steps per update round: one per env step, as the paper (with ours' "
+                                    "5-step decisions: 5 per learner transition; 10 = one per decision) [-]")
     decision_every: int = F(0, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
                                "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
@@ -418,6 +418,10 @@ class SACConfig:
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
+    collision_reward: float = F(-300.0, "r_coll of the environments a run trains and validates in (Table IV and "
+                                        "every compare/noise/transfer table: reward.collision, -100): at -100 a "
+                                        "collision is worth ~1 horizon of progress, so ~9 m/s with ~15 % collision "
+                                        "risk per 10 s outscores 6 m/s without [-]")
     action_space: Literal["unit", "box"] = F(
         "unit", "'unit': the tanh-Gaussian acts in [-1, 1]^n, mapped affinely onto the method's action box; 'box' "
                 "(paper): it acts on the box itself, so log-pi carries the box's log half-widths [-]")
@@ -461,7 +465,8 @@ class TrainConfig:
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
     keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
-    threads: int = F(2, "torch intra-op threads [-]")
+    threads: int = F(1, "torch intra-op threads of the learner; it updates while the workers step, so on 2 cores a "
+                        "second thread spins against them (benchmarks/collection.py) [-]")
     stop_at_success: float = F(1.01, "stop early once a periodic evaluation reaches this success rate [-]")
 
     def __post_init__(self) -> None:
@@ -528,11 +533,12 @@ class Config:
 
 
 
-def with_decision_every(cfg: Config) -> Config:
-    """``cfg`` with ``sac.decision_every`` = 0 resolved to its method's interval (ours 5, vanilla-rl 1)."""
-    if cfg.sac.decision_every:
-        return cfg
-    return replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
+def training_config(cfg: Config) -> Config:
+    """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
+    (ours 5, vanilla-rl 1) and the environment's collision reward set to ``sac.collision_reward``."""
+    if not cfg.sac.decision_every:
+        cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
+    return replace_path(cfg, "env.reward.collision", cfg.sac.collision_reward)
 
 
 #: Fields the CLI does not expose because they are derived from others.

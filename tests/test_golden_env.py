@@ -34,15 +34,15 @@ def _feed(h, value) -> None:
         h.update(np.ascontiguousarray(np.asarray(value, dtype=float)).tobytes())
 
 
-def _episode_hashes(seed: int, steps: int) -> list[str]:
-    env = RingRoadEnv(EnvConfig())
+def _episode_hashes(seed: int, steps: int, oracle: bool = True, keys: tuple[str, ...] = INFO_KEYS) -> list[str]:
+    env = RingRoadEnv(EnvConfig(), oracle=oracle)
     try:
         ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
         obs, info = env.reset(seed=seed)
         out, h = [], hashlib.sha256()
         for k in range(steps):
             obs, reward, term, trunc, info = env.step(ctl(obs, info))
-            for v in (obs, reward, term, trunc, {key: info[key] for key in INFO_KEYS}):
+            for v in (obs, reward, term, trunc, {key: info[key] for key in keys}):
                 _feed(h, v)
             if (k + 1) % 50 == 0 or term or trunc:
                 out.append(h.hexdigest()[:16])
@@ -59,3 +59,16 @@ def test_seeded_episode_is_bit_identical_to_the_stored_one():
     if os.environ.get("LATENT_MPC_REGENERATE_GOLDEN"):
         GOLDEN.write_text(json.dumps(got, indent=1) + "\n")
     assert got == json.loads(GOLDEN.read_text())
+
+
+def test_an_env_without_the_oracle_differs_only_by_the_oracle():
+    env = RingRoadEnv(EnvConfig(), oracle=False)
+    try:
+        _, info = env.reset(seed=5)
+        assert not any(k.startswith("oracle") for k in info)
+    finally:
+        env.close()
+    rest = tuple(k for k in INFO_KEYS if not k.startswith("oracle"))
+    without = _episode_hashes(5, 150, oracle=False, keys=rest)
+    assert without == _episode_hashes(5, 150, oracle=True, keys=rest)
+    assert without != _episode_hashes(5, 150, oracle=True)

@@ -1,7 +1,9 @@
 """``python -m latent_mpc train``: SAC for ours (z -> MPC) or Vanilla-RL, with checkpoints and resume.
 
 Algorithm 2 of the paper: uniformly random actions for the first ``sac.init_random_steps``, then the
-policy; every ``sac.update_every`` steps ``sac.updates_per_round`` gradient steps. The learner sees
+policy; ``sac.updates_per_round`` gradient steps per ``sac.update_every`` env steps, spread evenly and
+run while the workers compute the next step (collection and learning overlap; the policy that acts
+has seen every update owed before that step). The learner sees
 rewards clipped at ``sac.reward_clip`` and scaled by ``sac.reward_scale``, and a terminal flag only
 for ``sac.terminal_reasons``. Collection always runs ``train.workers`` worker processes (one SUMO
 each); evaluations use this process's own SUMO on the validation seeds ``train.eval_seed`` + i. At
@@ -17,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -26,9 +29,9 @@ import numpy as np
 import torch
 
 from latent_mpc.atomic import replacing
-from latent_mpc.config import Config, replace_path, with_decision_every
+from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.episodes import rates, run_episode
-from latent_mpc.harness.methods import PolicyController, method_env, save_policy
+from latent_mpc.harness.methods import USES_ORACLE, PolicyController, method_env, save_policy
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
 from latent_mpc.learning import checkpoint
@@ -122,6 +125,7 @@ class _Collector:
         self.vec = None
         self._stats: list[dict] = []
         self.obs = None
+        self._sent: Exception | None = None  # a failure of the last send(), raised by receive()
         self._terminal = set(cfg.sac.terminal_reasons.split(","))
 
     def _reset(self, mask: np.ndarray) -> None:
@@ -146,11 +150,22 @@ class _Collector:
         """Abandon the episodes in flight (not logged) and start the next ones."""
         self._reset(np.ones(self.workers, dtype=bool))
 
-    def step(self, actions: np.ndarray):
-        """One step of every env: (rewards, next_obs, terminal, done, finished episode rows), or None
-        when a worker died (the pool is restarted; the episodes in flight are lost). Needs :meth:`start`."""
+    def send(self, actions: np.ndarray) -> None:
+        """Start one step of every env; the workers run it while this process goes on (the learner
+        updates meanwhile). :meth:`receive` collects it. Needs :meth:`start`."""
         try:
-            nxt, r, term, trunc, info = self.vec.step(actions)
+            self.vec.step_async(actions)
+            self._sent = None
+        except WORKER_ERRORS as exc:  # reported by receive(), which restarts the pool
+            self._sent = exc
+
+    def receive(self):
+        """The step :meth:`send` started: (rewards, next_obs, terminal, done, finished episode rows), or
+        None when a worker died (the pool is restarted; the episodes in flight are lost)."""
+        try:
+            if self._sent is not None:
+                raise self._sent
+            nxt, r, term, trunc, info = self.vec.step_wait()
         except WORKER_ERRORS as exc:
             log.error("[train] a collection worker died (%s: %s); restarting %d workers", type(exc).__name__, exc,
                       self.workers)
@@ -214,8 +229,8 @@ class _DieOnce(gym.Wrapper):
 
 
 def _make_method_env(cfg: Config):
-    """A picklable factory: the method's env in whichever process calls it."""
-    env = method_env(cfg.train.method, RingRoadEnv(cfg.env), cfg.mpc)
+    """A picklable factory: the method's env in whichever process calls it (no oracle for the learned methods)."""
+    env = method_env(cfg.train.method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[cfg.train.method]), cfg.mpc)
     if os.environ.get(FAULT_STEP_ENV) and os.environ.get(FAULT_MARKER_ENV):
         env = _DieOnce(env, int(os.environ[FAULT_STEP_ENV]), Path(os.environ[FAULT_MARKER_ENV]))
     return env
@@ -247,7 +262,7 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
             cfg = replace_path(cfg, "train.total_steps", total_steps)
     elif cfg is None:
         raise ValueError("train() needs a config, or a run directory to resume")
-    cfg = with_decision_every(cfg)
+    cfg = training_config(cfg)
     tc = cfg.train
     torch.set_num_threads(tc.threads)
     if not resume:
@@ -300,7 +315,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                 else:
                     held[need] = agent.act(collector.obs[need].reshape(-1, obs_dim), deterministic=False)
                 start_obs[need], ret[need], disc[need], left[need] = collector.obs[need], 0.0, 1.0, hold
-            out_step = collector.step(held)
+            collector.send(held)
+            owed = updates_due(cfg.sac, step) - agent.updates  # on the data so far, while the workers step
+            if owed > 0:
+                losses = agent.update(owed) or losses
+            out_step = collector.receive()
             if out_step is None:
                 left[:] = 0
                 continue
@@ -312,15 +331,10 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
             if fin.any():  # a decision's transition ends: after its held steps, or with its episode
                 agent.store(start_obs[fin], held[fin], ret[fin], o2[fin], terminal[fin])
             left[done] = 0
-            prev = step
             step += n
             ep_steps += n
             progress.update(n, steps=n, note=f"episodes {collector.episode}  recent success "
                                              f"{np.mean(recent[-20:]) if recent else 0:.0%}")
-            if step >= cfg.sac.init_random_steps:
-                rounds = step // cfg.sac.update_every - prev // cfg.sac.update_every
-                if rounds > 0:
-                    losses = agent.update(rounds * cfg.sac.updates_per_round) or losses
             for row in rows:
                 dt = time.perf_counter() - t_ep
                 recent.append(row["success"])
@@ -361,6 +375,16 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                              "wall_s": time.perf_counter() - t_start})
     return run
+
+
+def updates_due(sac, step: int) -> int:
+    """Gradient steps a run owes after ``step`` env steps: ``updates_per_round`` per ``update_every``
+    steps from ``init_random_steps`` on, spread evenly over the steps (not in bursts), so each one
+    overlaps a collection step."""
+    if step < sac.init_random_steps:
+        return 0
+    rate = sac.updates_per_round / sac.update_every
+    return math.floor(step * rate) - math.floor(sac.init_random_steps * rate)
 
 
 def _checkpoint(run, agent, rng, step, episode, wall, next_eval, next_ckpt, best, keep) -> None:

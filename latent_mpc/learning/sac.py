@@ -100,9 +100,10 @@ class SACAgent:
         self.every = max(1, cfg.decision_every)  # env steps per decision (0, not resolved to a method: 1)
         self.loss.make_value_estimator(gamma=cfg.gamma ** self.every)  # one transition per decision
         self.target_update = SoftUpdate(self.loss, tau=cfg.tau)
-        self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=cfg.lr)
-        self.opt_q = torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=cfg.lr)
-        self.opt_alpha = torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr)
+        # fused Adam: one kernel per optimiser step instead of a loop over the parameters
+        self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.flatten_keys().values(), lr=cfg.lr, fused=True)
+        self.opt_q = torch.optim.Adam(self.loss.qvalue_network_params.flatten_keys().values(), lr=cfg.lr, fused=True)
+        self.opt_alpha = torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), sampler=RandomSampler(),
                                              batch_size=cfg.batch_size)
         self.updates = 0

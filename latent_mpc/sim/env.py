@@ -52,13 +52,17 @@ class RingRoadEnv(gym.Env):
     dropped the ego). Truncated: ``timeout`` after ``episode.max_steps`` steps.
 
     ## Arguments
-    ``cfg``: :class:`latent_mpc.config.EnvConfig`. One instance per process (libsumo).
+    ``cfg``: :class:`latent_mpc.config.EnvConfig`. ``oracle``: build ``info['oracle']`` (the
+    participants in the centerline frame, with ids and types), which Hard/Soft-MPC and the episode
+    logs read; training ours and Vanilla-RL skips it. Nothing else depends on it. One instance per
+    process (libsumo).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, cfg: EnvConfig | None = None):
+    def __init__(self, cfg: EnvConfig | None = None, oracle: bool = True):
         self.cfg = cfg = cfg or EnvConfig()
+        self.oracle = oracle
         self.types = participant_types(cfg.traffic)
         net = ring_net(cfg.road)
         preflight(net)
@@ -206,7 +210,7 @@ class RingRoadEnv(gym.Env):
         excess = max(abs(y) + footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)
                      - self.road.half_width_m, 0.0)
         x_tilde = self.x_goal_m - x
-        if len(present):
+        if self.oracle and len(present):
             hint = self._pseg[present] if (self._pseg[present] >= 0).all() else None
             ox, oy, opsi, pseg = to_frenet(line, poses[:, 0], poses[:, 1], poses[:, 2], x_hint=x, seg_hint=hint)
             self._pseg[present] = pseg
@@ -237,9 +241,6 @@ class RingRoadEnv(gym.Env):
             "ego_global": self.state.copy(),
             "ego_frenet": self.frenet.copy(),
             "x_goal_m": self.x_goal_m,
-            "oracle": oracle,
-            "oracle_ids": [self.ids[i] for i in present],
-            "oracle_types": [self.types[i].name for i in present],
             "collided_with": [self.ids[present[i]] for i in np.flatnonzero(hits)],
             "sumo_collisions": self.sim.ego_collisions(),
             "offroad_excess_m": float(excess),
@@ -249,6 +250,9 @@ class RingRoadEnv(gym.Env):
             "step": self.steps,
             "t_s": self.steps * cfg.step_s,
         }
+        if self.oracle:
+            info.update(oracle=oracle, oracle_ids=[self.ids[i] for i in present],
+                        oracle_types=[self.types[i].name for i in present])
         return obs, info
 
     def close(self):
