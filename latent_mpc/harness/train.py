@@ -3,20 +3,23 @@
 Algorithm 2 of the paper: uniformly random actions for the first ``sac.init_random_steps``, then the
 policy; ``sac.updates_per_round`` gradient steps per ``sac.update_every`` env steps, spread evenly and
 run while the workers compute the next step (collection and learning overlap; the policy that acts
-has seen every update owed before that step). The learner sees
-rewards clipped at ``sac.reward_clip`` and scaled by ``sac.reward_scale``, and a terminal flag only
-for ``sac.terminal_reasons``. Collection always runs ``train.workers`` worker processes (one SUMO
-each); evaluations use this process's own SUMO on the validation seeds ``train.eval_seed`` + i. At
+has seen every update owed before that step). The learner sees rewards clipped at
+``sac.reward_clip`` and scaled by ``sac.reward_scale``, a collision costing ``sac.collision_reward``,
+and a terminal flag only for ``sac.terminal_reasons``. Collection always runs ``train.workers``
+worker processes (one SUMO each); validations run the deterministic policy on the seeds
+``train.eval_seed`` + i, spread over ``train.workers`` processes like a comparison's trials. At
 a checkpoint the episodes in flight are abandoned and the next ones started (seeded from the run
 seed and their index), so a resumed run continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
-evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json).
+evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
+(the best validation so far), validation_policy.pt (the one last validated).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 import math
@@ -30,8 +33,8 @@ import torch
 
 from latent_mpc.atomic import replacing
 from latent_mpc.config import Config, replace_path, training_config
-from latent_mpc.harness.episodes import rates, run_episode
-from latent_mpc.harness.methods import USES_ORACLE, PolicyController, method_env, save_policy
+from latent_mpc.harness.episodes import rates
+from latent_mpc.harness.methods import USES_ORACLE, method_env, save_policy
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
 from latent_mpc.learning import checkpoint
@@ -82,9 +85,20 @@ EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rat
          "mean_speed_mps", "mean_return"]
 
 
-def evaluate(env: gym.Env, agent: SACAgent, seeds: list[int]) -> dict:
-    """Deterministic policy on fixed seeds: rates and means."""
-    rows = [run_episode(env, PolicyController(agent), s, i) for i, s in enumerate(seeds)]
+def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
+    """The deterministic policy on the validation seeds (``train.eval_seed`` + i), spread over
+    ``train.workers`` processes as a comparison's trials are: rates and means.
+
+    The policy travels as ``run/validation_policy.pt``; the workers' training episodes wait meanwhile.
+    """
+    from latent_mpc.harness.compare import evaluate_methods
+
+    tc = cfg.train
+    path = save_policy(run / "validation_policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed})
+    ev = dataclasses.replace(cfg.eval, trials=tc.eval_episodes, seed=tc.eval_seed, workers=tc.workers, noise_pct=0.0,
+                             log_steps=False, backend="local")
+    rows, _, _ = evaluate_methods(replace_path(cfg, "eval", ev), [tc.method], {tc.method: str(path)},
+                                  label="validation episodes")
     rate = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
     return {"episodes": len(rows), "success_rate": rate("success"), "collision_rate": rate("collision"),
             "timeout_rate": rate("timeout"), "off_road_rate": rate("off_road"),
@@ -270,10 +284,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
     factory = _EnvFactory(cfg)
     collector = _Collector(cfg, factory, tc.seed, 0)
-    eval_env = factory()  # workers collect; this process's one SUMO evaluates
-    low, high = eval_env.action_space.low, eval_env.action_space.high
-    obs_dim = eval_env.observation_space.shape[0]
-    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=eval_env.unwrapped.feature_ranges())
+    probe = factory()  # the spaces and feature ranges; closed again so this process's SUMO is free for validation
+    low, high = probe.action_space.low, probe.action_space.high
+    obs_dim, obs_range = probe.observation_space.shape[0], probe.unwrapped.feature_ranges()
+    probe.close()
+    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=obs_range)
     rng = np.random.default_rng(tc.seed)
     step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
     if resume:
@@ -298,7 +313,6 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
     recent: list[bool] = []
     saved = step if resume else -1  # step of the newest checkpoint
-    eval_seeds = [tc.eval_seed + i for i in range(tc.eval_episodes)]
     n, hold, gamma = tc.workers, cfg.sac.decision_every, cfg.sac.gamma
     held = np.zeros((n, len(low)), dtype=np.float32)  # each worker's current decision ...
     left = np.zeros(n, dtype=int)  # ... the env steps it is still held for (0: decide now) ...
@@ -343,8 +357,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                            wall_s=time.perf_counter() - t_start, **losses)
                 metrics.write(row)
                 ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
-            if step >= next_eval:  # the evaluation env is this process's own: workers keep their episodes
-                res = evaluate(eval_env, agent, eval_seeds)
+            if step >= next_eval:  # the collection workers keep their episodes meanwhile
+                res = evaluate(cfg, run, agent, step)
                 res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
                 evals.write(res)
                 log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
@@ -368,7 +382,6 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                     left[:] = 0
     finally:
         collector.close()
-        eval_env.close()
     if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
         _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
                     best, tc.keep_checkpoints)
