@@ -151,9 +151,13 @@ class LidarConfig:
     fov_deg: float = F(180.0, "field of view, centred on the heading (-fov/2 .. +fov/2) [deg]")
     range_m: float = F(50.0, "maximum range; a beam that hits nothing reads this [m]")
     mount_x_m: float = F(0.0, "beam origin ahead of the ego's centre along its heading [m]")
+    rate: bool = F(False, "append each beam's range rate (d_t - d_{t-1}) / dt to the observation (the paper: ranges "
+                          "only; one scan cannot tell a stopped car from one driving away)")
+    rate_max_mps: float = F(20.0, "range rates are clipped to +- this (a car entering a beam jumps) [m/s]")
 
     def __post_init__(self) -> None:
         _check(self.beams >= 1, "lidar.beams", "must be at least 1", self.beams)
+        _check(self.rate_max_mps > 0, "lidar.rate_max_mps", "must be positive", self.rate_max_mps)
         _check(0.0 < self.fov_deg <= 360.0, "lidar.fov_deg", "must be in (0, 360] deg", self.fov_deg)
         _check(self.range_m > 0, "lidar.range_m", "must be positive", self.range_m)
 

@@ -165,3 +165,27 @@ def test_ego_vanishing_ends_the_episode_with_a_reason(make_env):
         if term:
             break
     assert info["reason"] == "ego_lost" and term
+
+
+def test_lidar_range_rates_are_the_scan_differences(make_env):
+    from latent_mpc.config import LidarConfig
+
+    env = make_env(EnvConfig(lidar=LidarConfig(rate=True, rate_max_mps=15.0)))
+    n = env.cfg.lidar.beams
+    assert env.observation_space.shape == (4 + 2 * n,)
+    low, high = env.feature_ranges()
+    assert len(low) == 4 + 2 * n and low[-1] == -15.0 and high[-1] == 15.0
+    obs, info = env.reset(seed=3)
+    assert np.all(obs[4 + n:] == 0.0)  # no previous scan yet
+    ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+    prev = info["lidar"]
+    moving = 0
+    for _ in range(40):
+        obs, _, term, trunc, info = env.step(ctl(obs, info))
+        want = np.clip((info["lidar"] - prev) / env.cfg.step_s, -15.0, 15.0).astype(np.float32)
+        assert np.array_equal(obs[4 + n:], want) and np.array_equal(obs[4:4 + n], info["lidar"].astype(np.float32))
+        moving += int(np.any(want != 0))
+        prev = info["lidar"]
+        if term or trunc:
+            break
+    assert moving > 10  # the scene moves: the rates are not all zero

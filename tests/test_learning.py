@@ -170,3 +170,15 @@ def test_a_held_decision_is_one_transition_and_evaluation_holds_it_too(tmp_path)
     actions = [ctl(rng.normal(size=77).astype(np.float32) * 5, {}) for _ in range(8)]
     assert all(np.array_equal(actions[i], actions[i - i % 4]) for i in range(8))
     assert not np.array_equal(actions[0], actions[4])
+
+
+def test_a_policy_trained_with_range_rates_is_compared_with_them(tmp_path):
+    from latent_mpc.harness.compare import compare
+
+    run = train(tiny("vanilla-rl", **{"env.lidar.rate": True}), tmp_path / "rate")
+    cfg = replace_path(replace_path(Config(), "eval.trials", 1), "eval.log_steps", False)
+    cfg = replace_path(cfg, "env.episode.max_steps", 30)
+    out = compare(cfg, ["vanilla-rl"], {"vanilla-rl": str(run / "policy.pt")}, tmp_path / "cmp")
+    import pandas as pd
+
+    assert len(pd.read_csv(out / "episodes.csv")) == 1  # the 150-feature policy ran in a 150-feature env

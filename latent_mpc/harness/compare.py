@@ -24,7 +24,7 @@ from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
 from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
-                                        with_policy_ranges)
+                                        with_policy_observation, with_policy_ranges)
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
 from latent_mpc.harness.stats import wilson
@@ -111,7 +111,10 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
     backend writes the same tables; with ``store``, finished jobs are kept for a resume.
     """
     ev = cfg.eval
-    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfg, m, policies.get(m), list(range(ev.seed + i, ev.seed +
+    # a learned method's environment gives the observation its policy was trained on
+    cfgs = {m: with_policy_observation(cfg, m, policies.get(m) or default_policy(m)) if m in TRAINABLE else cfg
+            for m in methods}
+    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfgs[m], m, policies.get(m), list(range(ev.seed + i, ev.seed +
                 min(i + CHUNK, ev.trials))), i, ev.log_steps), size=min(CHUNK, ev.trials - i))
             for m in methods for i in range(0, ev.trials, CHUNK)]
     progress = Progress(len(methods) * ev.trials, label)

@@ -39,7 +39,7 @@ class EpisodeLogger:
                "reward": reward, **{f"r_{k}": terms.get(k, 0.0) for k in REWARD_TERMS},
                "reason": info["reason"], "action_clipped": info["action_clipped"],
                "collision": info["collision"], "off_road": info["off_road"]}
-        row.update({f"lidar_{i}": float(d) for i, d in enumerate(obs[4:])})
+        row.update({f"lidar_{i}": float(d) for i, d in enumerate(obs[4:4 + len(info["lidar"])])})  # as observed
         if extra:
             row.update(extra)
         self.steps.append(row)

@@ -101,7 +101,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
-            "decision_every": agent.every,
+            "decision_every": agent.every, "lidar_rate": cfg.env.lidar.rate,
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
@@ -172,6 +172,13 @@ def with_policy_ranges(cfg: Config, path: str | Path) -> Config:
     return replace_path(cfg, "mpc.ranges", ranges)
 
 
+def with_policy_observation(cfg: Config, method: str, path: str | Path) -> Config:
+    """``cfg`` with the observation the policy at ``path`` was trained on (``lidar.rate`` or not), so
+    its environment gives the features the policy reads."""
+    blob = _read_policy(Path(path), method)
+    return replace_path(cfg, "env.lidar.rate", bool(blob.get("lidar_rate", False)))
+
+
 def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
                 action_space: gym.spaces.Box | None = None) -> SACAgent:
     """Load and check a policy file for ``method``, observation size and (given) action box; PolicyError otherwise."""
@@ -182,7 +189,7 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
         raise PolicyError(f"{path} lacks {', '.join(sorted(missing))} (not a complete {POLICY_FORMAT} file)")
     if blob["obs_dim"] != obs_dim:
         raise PolicyError(f"{path} expects observations of size {blob['obs_dim']}, the environment gives {obs_dim} "
-                          "(different lidar.beams?)")
+                          "(different lidar.beams or lidar.rate?)")
     if action_space is not None and not (np.allclose(blob["action_low"], action_space.low)
                                          and np.allclose(blob["action_high"], action_space.high)):
         raise PolicyError(f"{path} acts in the box {blob['action_low']}..{blob['action_high']}, the environment's is "

@@ -42,7 +42,7 @@ class KeepLane:
         tx, ty, _ = to_global(self.road.centerline, np.array([x + ld]), np.array([self.lane_y]), np.zeros(1))
         alpha = np.arctan2(ty[0] - Y, tx[0] - X) - yaw
         delta = np.arcsin(np.clip(self.ego.wheelbase_m * np.sin(alpha) / ld, -1.0, 1.0))
-        gap = float(obs[4:][self.front].min()) if self.front.any() else np.inf
+        gap = float(obs[4:4 + len(self.front)][self.front].min()) if self.front.any() else np.inf
         want = min(self.target_speed_mps, max(0.0, (gap - 6.0) / self.time_gap_s))
         a = 1.5 * (want - v)
         return np.array([np.clip(a, self.ego.a_min_mps2, self.ego.a_max_mps2),

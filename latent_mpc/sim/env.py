@@ -12,7 +12,7 @@ import numpy as np
 
 from latent_mpc.config import REASONS, EnvConfig, participant_types
 from latent_mpc.sim.geometry import box_corners, boxes_overlap, footprint_lateral_extent, to_frenet, to_global
-from latent_mpc.sim.lidar import Lidar
+from latent_mpc.sim.lidar import Lidar, range_rate
 from latent_mpc.sim.network import load_road, preflight, ring_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
 from latent_mpc.sim.traffic import TrafficError, sample_spawns
@@ -35,8 +35,9 @@ class RingRoadEnv(gym.Env):
 
     ## Observation space
     ``o_t = (x~, y, psi, v, d_1..d_n)`` of Table I: distance to the goal along the centerline [m],
-    lateral offset [m], heading relative to the centerline [rad], speed [m/s], lidar ranges [m].
-    Unnormalised (normalisation belongs to the learner).
+    lateral offset [m], heading relative to the centerline [rad], speed [m/s], lidar ranges [m]; with
+    ``lidar.rate`` also each beam's range rate [m/s] (zeros on the first step). Unnormalised
+    (normalisation belongs to the learner).
 
     ## Rewards (Table IV; terms in ``info['reward_terms']``)
     forward progress x~_{t-1} - x~_t, mean speed on reaching the goal, -100 on collision,
@@ -85,10 +86,12 @@ class RingRoadEnv(gym.Env):
         e = cfg.ego
         self.action_space = gym.spaces.Box(np.array([e.a_min_mps2, -e.delta_max_rad], dtype=np.float32),
                                            np.array([e.a_max_mps2, e.delta_max_rad], dtype=np.float32))
-        n = cfg.lidar.beams
+        n, rmax = cfg.lidar.beams, cfg.lidar.rate_max_mps
+        rates_low, rates_high = (np.full(n, -rmax), np.full(n, rmax)) if cfg.lidar.rate else (np.zeros(0), np.zeros(0))
         self.observation_space = gym.spaces.Box(
-            np.r_[[-np.inf] * 4, np.zeros(n)].astype(np.float32),
-            np.r_[[np.inf] * 4, np.full(n, cfg.lidar.range_m)].astype(np.float32))
+            np.r_[[-np.inf] * 4, np.zeros(n), rates_low].astype(np.float32),
+            np.r_[[np.inf] * 4, np.full(n, cfg.lidar.range_m), rates_high].astype(np.float32))
+        self._prev_lidar: np.ndarray | None = None  # the previous scan, for the range rates
         self.state = np.zeros(4)  # ego (X, Y, yaw, V) of the box centre [m, m, rad, m/s]
         self.frenet = np.zeros(4)  # ego (x, y, psi, v) in the centerline frame
         self.x_goal_m = 0.0
@@ -105,6 +108,8 @@ class RingRoadEnv(gym.Env):
         c, n, hw = self.cfg, self.cfg.lidar.beams, self.road.half_width_m
         low = np.r_[0.0, -hw, -np.pi / 2, 0.0, np.zeros(n)]
         high = np.r_[c.episode.goal_distance_m, hw, np.pi / 2, c.ego.v_max_mps, np.full(n, c.lidar.range_m)]
+        if c.lidar.rate:  # each range rate in [-rate_max, rate_max]
+            low, high = np.r_[low, np.full(n, -c.lidar.rate_max_mps)], np.r_[high, np.full(n, c.lidar.rate_max_mps)]
         return low, high
 
     # -------------------------------------------------------------------------------- reset
@@ -141,6 +146,7 @@ class RingRoadEnv(gym.Env):
         self.x_goal_m = s0 + cfg.episode.goal_distance_m
         self.steps, self._speed_sum, self._done, self._seg = 0, 0.0, False, None
         self._pseg[:] = -1
+        self._prev_lidar = None
         obs, info = self._observe(self.sim.read(), np.zeros(2), clipped=False)
         return obs, info
 
@@ -218,7 +224,12 @@ class RingRoadEnv(gym.Env):
         else:
             oracle = np.zeros((0, len(ORACLE_COLUMNS)))
         lidar = self.lidar.scan(X, Y, yaw, boxes, corners)
-        obs = np.concatenate([[x_tilde, y, psi, v], lidar]).astype(np.float32)
+        if cfg.lidar.rate:
+            rate = range_rate(lidar, self._prev_lidar, cfg.step_s, cfg.lidar.rate_max_mps)
+            self._prev_lidar = lidar
+            obs = np.concatenate([[x_tilde, y, psi, v], lidar, rate]).astype(np.float32)
+        else:
+            obs = np.concatenate([[x_tilde, y, psi, v], lidar]).astype(np.float32)
         if collision:
             reason = "collision"
         elif excess > cfg.episode.offroad_end_m:

@@ -45,6 +45,13 @@ def cast(origin: np.ndarray, directions_rad: np.ndarray, range_m: float, segment
     return np.minimum(out, t.min(axis=1))
 
 
+def range_rate(current_m: np.ndarray, previous_m: np.ndarray | None, dt_s: float, limit_mps: float) -> np.ndarray:
+    """Per-beam range rate (current - previous) / dt, clipped to +-limit; zeros without a previous scan [m/s]."""
+    if previous_m is None:
+        return np.zeros_like(current_m)
+    return np.clip((current_m - previous_m) / dt_s, -limit_mps, limit_mps)
+
+
 class Lidar:
     """A lidar mounted on the ego, seeing the static road boundaries and the participants' boxes."""
 
