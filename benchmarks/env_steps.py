@@ -62,6 +62,58 @@ def floor_rate(env: RingRoadEnv, steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - t)
 
 
+def breakdown(env: RingRoadEnv, ctl: KeepLane, steps: int) -> dict[str, float]:
+    """Mean time per env step [us] inside the main parts of ``env.step()`` (wrapped timers; no oracle)."""
+    import latent_mpc.sim.env as E
+
+    spent: dict[str, float] = {}
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+        return wrapper
+
+    sim = env.sim
+    patches = [(sim, "move_ego", "SUMO moveToXY"), (sim, "step", "SUMO simulationStep"),
+               (sim, "read", "SUMO subscriptions"), (sim, "ego_collisions", "SUMO getCollisions"),
+               (env.lidar, "scan", "lidar scan"), (E, "to_frenet", "centerline projection (ego)"),
+               (E, "box_corners", "box corners"), (E, "boxes_overlap", "collision test (SAT)"),
+               (E.SumoSim, "poses", "participant poses from SUMO"), (E, "bicycle_step", "bicycle model"),
+               (E, "effective_control", "f_c and actuators")]
+    saved = [(obj, attr, getattr(obj, attr)) for obj, attr, _ in patches]
+    for obj, attr, name in patches:
+        setattr(obj, attr, timed(name, getattr(obj, attr)))
+    env.oracle = False
+    try:
+        obs, info = env.reset(seed=7)
+        ctl.reset()
+        spent.clear()
+        total = 0.0
+        for k in range(steps):
+            a = ctl(obs, info)
+            t = time.perf_counter()
+            obs, _, term, trunc, info = env.step(a)
+            total += time.perf_counter() - t
+            if term or trunc:  # a reset calls some of the same parts: keep its time out
+                before = dict(spent)
+                obs, info = env.reset(seed=8 + k)
+                ctl.reset()
+                spent.clear()
+                spent.update(before)
+    finally:
+        for obj, attr, fn in saved:
+            setattr(obj, attr, fn)
+        env.oracle = True
+    out = {k: 1e6 * v / steps for k, v in spent.items()}
+    out["everything else (numpy glue, rewards, info dict)"] = 1e6 * total / steps - sum(out.values())
+    out["env.step() in all"] = 1e6 * total / steps
+    return out
+
+
 def stats(x: list[float]) -> str:
     return f"median {np.median(x):,.0f}, p95 {np.percentile(x, 95):,.0f}, p5 {np.percentile(x, 5):,.0f}"
 
@@ -70,6 +122,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--breakdown", action="store_true", help="also time the parts of env.step()")
     args = ap.parse_args()
     env = RingRoadEnv(EnvConfig())
     ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
@@ -95,6 +148,15 @@ def main() -> None:
         ratio = np.array(r) / f
         print(f"| {name} | {stats(r)} | {np.median(ratio):.2f}x (p5 {np.percentile(ratio, 5):.2f}x) |")
     print(f"lidar scan: median {np.median(scans) * 1e6:.0f} us, p95 {np.percentile(scans, 95) * 1e6:.0f} us")
+    if args.breakdown:
+        env = RingRoadEnv(EnvConfig())
+        try:
+            parts = breakdown(env, KeepLane(env.road, env.cfg.ego, env.cfg.lidar), args.steps)
+        finally:
+            env.close()
+        print("| part of env.step() (no oracle; timers add ~1 us each) | us per step |\n|---|---|")
+        for name, us in parts.items():
+            print(f"| {name} | {us:.0f} |")
 
 
 if __name__ == "__main__":

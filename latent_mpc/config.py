@@ -422,10 +422,6 @@ class SACConfig:
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
-    collision_reward: float = F(-300.0, "r_coll of the environments a run trains and validates in (Table IV and "
-                                        "every compare/noise/transfer table: reward.collision, -100): at -100 a "
-                                        "collision is worth ~1 horizon of progress, so ~9 m/s with ~15 % collision "
-                                        "risk per 10 s outscores 6 m/s without [-]")
     action_space: Literal["unit", "box"] = F(
         "unit", "'unit': the tanh-Gaussian acts in [-1, 1]^n, mapped affinely onto the method's action box; 'box' "
                 "(paper): it acts on the box itself, so log-pi carries the box's log half-widths [-]")
@@ -539,10 +535,10 @@ class Config:
 
 def training_config(cfg: Config) -> Config:
     """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
-    (ours 5, vanilla-rl 1) and the environment's collision reward set to ``sac.collision_reward``."""
-    if not cfg.sac.decision_every:
-        cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
-    return replace_path(cfg, "env.reward.collision", cfg.sac.collision_reward)
+    (ours 5, vanilla-rl 1)."""
+    if cfg.sac.decision_every:
+        return cfg
+    return replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
 
 
 #: Fields the CLI does not expose because they are derived from others.

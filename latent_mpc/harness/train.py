@@ -4,8 +4,8 @@ Algorithm 2 of the paper: uniformly random actions for the first ``sac.init_rand
 policy; ``sac.updates_per_round`` gradient steps per ``sac.update_every`` env steps, spread evenly and
 run while the workers compute the next step (collection and learning overlap; the policy that acts
 has seen every update owed before that step). The learner sees rewards clipped at
-``sac.reward_clip`` and scaled by ``sac.reward_scale``, a collision costing ``sac.collision_reward``,
-and a terminal flag only for ``sac.terminal_reasons``. Collection always runs ``train.workers``
+``sac.reward_clip`` and scaled by ``sac.reward_scale``, and a terminal flag only for
+``sac.terminal_reasons``. Collection always runs ``train.workers``
 worker processes (one SUMO each); validations run the deterministic policy on the seeds
 ``train.eval_seed`` + i, spread over ``train.workers`` processes like a comparison's trials. At
 a checkpoint the episodes in flight are abandoned and the next ones started (seeded from the run
