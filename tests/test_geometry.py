@@ -87,3 +87,23 @@ def test_box_corners_and_overlap():
 def test_footprint_extent():
     assert footprint_lateral_extent(0.0, 4.0, 2.0) == pytest.approx(1.0)
     assert footprint_lateral_extent(np.pi / 2, 4.0, 2.0) == pytest.approx(2.0)
+
+
+def test_the_scalar_projection_gives_the_same_bits_as_the_array_one():
+    from latent_mpc.config import RoadConfig
+    from latent_mpc.sim.geometry import to_frenet_point
+    from latent_mpc.sim.network import load_road, ring_net
+
+    line = load_road(ring_net(RoadConfig())).centerline
+    rng = np.random.default_rng(1)
+    edge_cases = 0
+    for _ in range(3000):
+        x0, y0, psi0 = rng.uniform(-700, 1400), rng.uniform(-8, 8), rng.uniform(-1, 1)
+        X, Y, yaw = (float(a[0]) for a in to_global(line, np.array([x0]), np.array([y0]), np.array([psi0])))
+        seg = int(to_frenet(line, X, Y, yaw)[3][0])
+        offset = int(rng.integers(-8, 9))  # beyond +-6: the best match is on the window's edge
+        edge_cases += abs(offset) >= 6
+        hint, x_hint = (seg + offset) % len(line.lengths), x0 + rng.uniform(-3, 3)
+        want = [a[0] for a in to_frenet(line, X, Y, yaw, x_hint=x_hint, seg_hint=np.array([hint]))]
+        assert list(to_frenet_point(line, X, Y, yaw, x_hint, hint)) == want
+    assert edge_cases > 100

@@ -11,7 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from latent_mpc.config import REASONS, EnvConfig, participant_types
-from latent_mpc.sim.geometry import box_corners, boxes_overlap, footprint_lateral_extent, to_frenet, to_global
+from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, to_frenet, to_frenet_point,
+                                     to_global)
 from latent_mpc.sim.lidar import Lidar, range_rate
 from latent_mpc.sim.network import load_road, preflight, ring_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
@@ -204,7 +205,10 @@ class RingRoadEnv(gym.Env):
         cfg, line = self.cfg, self.road.centerline
         X, Y, yaw, v = self.state
         ego_lost = not SumoSim.on_lane(results, EGO_ID)
-        x, y, psi, seg = (a[0] for a in to_frenet(line, X, Y, yaw, x_hint=self.frenet[0], seg_hint=self._seg))
+        if self._seg is None:  # the first projection of an episode searches the whole centerline
+            x, y, psi, seg = (a[0] for a in to_frenet(line, X, Y, yaw, x_hint=self.frenet[0]))
+        else:
+            x, y, psi, seg = to_frenet_point(line, float(X), float(Y), float(yaw), float(self.frenet[0]), int(self._seg))
         self.frenet, self._seg = np.array([x, y, psi, v]), seg
         present, poses = SumoSim.poses(results, self.ids, self.sizes[:, 0])
         sizes = self.sizes[present]

@@ -8,7 +8,10 @@ on the polyline: the projection is the paper's argmin (eq. 4) over straight segm
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -54,6 +57,14 @@ class Polyline:
         n_prev = np.roll(self.normals, 1, axis=0)
         miter = (self.normals + n_prev) / (1.0 + np.sum(self.normals * n_prev, axis=1))[:, None]
         return Polyline.closed(self.points + d_m * miter)
+
+    @cached_property
+    def columns(self) -> tuple[list[float], ...]:
+        """Per-segment start x, y, vector x, y, squared length, s0, length, normal x, y, tangent as
+        Python floats (the scalar projection reads them without numpy's per-call overhead)."""
+        return (self.starts[:, 0].tolist(), self.starts[:, 1].tolist(), self.vectors[:, 0].tolist(),
+                self.vectors[:, 1].tolist(), self.len2.tolist(), self.s0.tolist(), self.lengths.tolist(),
+                self.normals[:, 0].tolist(), self.normals[:, 1].tolist(), self.tangent_rad.tolist())
 
     def segments(self) -> np.ndarray:
         """(M, 4) array of segments (x0, y0, x1, y1) [m]."""
@@ -113,6 +124,36 @@ def to_frenet(line: Polyline, X: np.ndarray, Y: np.ndarray, yaw: np.ndarray,
     X, Y, yaw = np.atleast_1d(X), np.atleast_1d(Y), np.atleast_1d(yaw)
     s, y, seg = project(line, np.column_stack([X, Y]), seg_hint)
     return unwrap(s, x_hint, line.length_m), y, wrap_angle(yaw - line.tangent_rad[seg]), seg
+
+
+def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: float,
+                    seg_hint: int, window: int = 6) -> tuple[float, float, float, int]:
+    """:func:`to_frenet` of one pose with a segment hint, in plain floats: the same operations in the
+    same order, so the same bits, at a fraction of the cost (the ego's projection every step).
+    Falls back to :func:`to_frenet` when the best segment lies on the window's edge."""
+    px, py, vx, vy, l2, s0, lengths, nx, ny, tangent = line.columns
+    m = len(l2)
+    if 2 * window + 1 >= m:
+        x, y, psi, seg = to_frenet(line, X, Y, yaw, x_hint, np.array([seg_hint]))
+        return float(x[0]), float(y[0]), float(psi[0]), int(seg[0])
+    best, bj = math.inf, 0
+    for j in range(2 * window + 1):
+        k = (seg_hint - window + j) % m
+        rx, ry = X - px[k], Y - py[k]
+        t = min(max((rx * vx[k] + ry * vy[k]) / l2[k], 0.0), 1.0)
+        dx, dy = rx - t * vx[k], ry - t * vy[k]
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best, bj, bt, bdx, bdy = d2, j, t, dx, dy
+    if bj == 0 or bj == 2 * window:
+        x, y, psi, seg = to_frenet(line, X, Y, yaw, x_hint, np.array([seg_hint]))
+        return float(x[0]), float(y[0]), float(psi[0]), int(seg[0])
+    k = (seg_hint - window + bj) % m
+    s = s0[k] + bt * lengths[k]
+    L = line.length_m
+    x = s + L * round((x_hint - s) / L)
+    psi = (yaw - tangent[k] + math.pi) % (2.0 * math.pi) - math.pi
+    return x, bdx * nx[k] + bdy * ny[k], psi, k
 
 
 def to_global(line: Polyline, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
