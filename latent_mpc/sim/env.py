@@ -87,6 +87,7 @@ class RingRoadEnv(gym.Env):
         e = cfg.ego
         self.action_space = gym.spaces.Box(np.array([e.a_min_mps2, -e.delta_max_rad], dtype=np.float32),
                                            np.array([e.a_max_mps2, e.delta_max_rad], dtype=np.float32))
+        self._act_low, self._act_high = self.action_space.low.astype(float), self.action_space.high.astype(float)
         n, rmax = cfg.lidar.beams, cfg.lidar.rate_max_mps
         rates_low, rates_high = (np.full(n, -rmax), np.full(n, rmax)) if cfg.lidar.rate else (np.zeros(0), np.zeros(0))
         self.observation_space = gym.spaces.Box(
@@ -163,9 +164,9 @@ class RingRoadEnv(gym.Env):
             act = np.full(0, np.nan)
         if act.shape != (2,) or not np.all(np.isfinite(act)):
             raise ValueError(f"action must be 2 finite numbers (a [m/s^2], delta [rad]), got {action!r}")
-        low, high = self.action_space.low.astype(float), self.action_space.high.astype(float)
+        low, high = self._act_low, self._act_high
         clipped = bool(np.any(act < low - 1e-6) or np.any(act > high + 1e-6))
-        u = effective_control(np.clip(act, low, high), self.cfg.ego)
+        u = effective_control(np.minimum(np.maximum(act, low), high), self.cfg.ego)
         x_tilde_prev = self.x_goal_m - self.frenet[0]
         self.state = bicycle_step(self.state, u, self.cfg.ego, self.cfg.step_s)
         try:

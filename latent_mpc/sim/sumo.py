@@ -196,14 +196,16 @@ class SumoSim:
     @staticmethod
     def poses(results: dict[str, dict[int, object]], ids: list[str], lengths_m: np.ndarray) -> tuple[list[int], np.ndarray]:
         """(present indices, (k, 5) array of centre X, Y, yaw, speed, lane index) for the given ids."""
-        rows, present = [], []
+        raw, present = [], []
         for i, vid in enumerate(ids):
             r = results.get(vid)
-            if r is None:
-                continue
-            (x, y) = r[libsumo.VAR_POSITION]
-            yaw = float(sumo_angle_to_yaw(r[libsumo.VAR_ANGLE]))
-            cx, cy = front_to_center(x, y, yaw, lengths_m[i])
-            rows.append((cx, cy, yaw, r[libsumo.VAR_SPEED], r[libsumo.VAR_LANE_INDEX]))
-            present.append(i)
-        return present, np.array(rows, dtype=float).reshape(-1, 5)
+            if r is not None:
+                x, y = r[libsumo.VAR_POSITION]
+                raw.append((x, y, r[libsumo.VAR_ANGLE], r[libsumo.VAR_SPEED], r[libsumo.VAR_LANE_INDEX]))
+                present.append(i)
+        if not present:
+            return present, np.zeros((0, 5))
+        a = np.array(raw, dtype=float)
+        yaw = sumo_angle_to_yaw(a[:, 2])
+        cx, cy = front_to_center(a[:, 0], a[:, 1], yaw, lengths_m[present])
+        return present, np.column_stack([cx, cy, yaw, a[:, 3], a[:, 4]])
