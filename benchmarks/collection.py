@@ -3,10 +3,10 @@ worker processes (one SUMO each), learning off, learning after each step (serial
 the workers step (overlapped, as ``train`` does).
 
 Uniformly random actions (SAC's exploration phase) for ours (every env step solves the MPC) and
-Vanilla-RL; the learner does ``--updates-per-step`` gradient steps per env step on a pre-filled
-buffer (the recipe: 1 for Vanilla-RL's per-step transitions, 0.2 for ours' 5-step decisions).
+Vanilla-RL; the learner does the recipe's ``sac.updates_per_round / sac.update_every`` gradient steps
+per env step on a pre-filled buffer, with ``--threads`` torch threads (default: ``train.threads``).
 Prints the median and p5 over repeats.
-Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3]``.
+Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3] [--threads 1]``.
 """
 
 from __future__ import annotations
@@ -18,12 +18,9 @@ import time
 import numpy as np
 import torch
 
-from latent_mpc.config import Config, replace_path
+from latent_mpc.config import Config, TrainConfig, replace_path
 from latent_mpc.harness.train import _Collector, _EnvFactory
 from latent_mpc.learning.sac import SACAgent
-
-UPS = {"ours": 0.2, "vanilla-rl": 1.0}  # the recipe's updates per env step
-
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
     """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
@@ -40,7 +37,7 @@ def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[
     agent.update(5)
     col = _Collector(cfg, _EnvFactory(cfg), seed, 0)
     col.start()
-    ups = 0.0 if mode == "collect" else UPS[method]
+    ups = 0.0 if mode == "collect" else cfg.sac.updates_per_round / cfg.sac.update_every
     n, done_updates, t0 = 0, 0, time.perf_counter()
     try:
         while n < steps:
@@ -64,7 +61,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=TrainConfig().threads)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"{args.repeats} repeats x {args.steps} env steps, torch threads {args.threads}")
