@@ -413,8 +413,8 @@ class SACConfig:
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
-    updates_per_round: int = F(50, "gradient steps per update round: one per env step, as the paper (with ours' "
-                                    "5-step decisions: 5 per learner transition; 10 = one per decision) [-]")
+    updates_per_round: int = F(10, "gradient steps per update round: one per decision with decision_every 5 "
+                                    "(paper: 50, one per env step; see README: Training) [-]")
     decision_every: int = F(0, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
                                "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
