@@ -18,13 +18,13 @@ import time
 import numpy as np
 import torch
 
-from latent_mpc.config import Config, TrainConfig, replace_path
+from latent_mpc.config import Config, TrainConfig, replace_path, training_config
 from latent_mpc.harness.train import _Collector, _EnvFactory
 from latent_mpc.learning.sac import SACAgent
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
     """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
-    cfg = replace_path(replace_path(Config(), "train.method", method), "train.workers", workers)
+    cfg = training_config(replace_path(replace_path(Config(), "train.method", method), "train.workers", workers))
     probe = _EnvFactory(cfg)()
     low, high, dim = probe.action_space.low, probe.action_space.high, probe.observation_space.shape[0]
     obs_range = probe.unwrapped.feature_ranges()

@@ -413,8 +413,9 @@ class SACConfig:
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
-    updates_per_round: int = F(10, "gradient steps per update round: one per decision with decision_every 5 "
-                                    "(paper: 50, one per env step; see README: Training) [-]")
+    updates_per_round: int = F(0, "gradient steps per update round; 0 = one per learner transition, i.e. "
+                                   "update_every / decision_every (ours 10, vanilla-rl 50; paper: 50, one per env "
+                                   "step; see README: Training) [-]")
     decision_every: int = F(0, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
                                "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
@@ -535,10 +536,12 @@ class Config:
 
 def training_config(cfg: Config) -> Config:
     """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
-    (ours 5, vanilla-rl 1)."""
-    if cfg.sac.decision_every:
-        return cfg
-    return replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
+    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision."""
+    if not cfg.sac.decision_every:
+        cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
+    if not cfg.sac.updates_per_round:
+        cfg = replace_path(cfg, "sac.updates_per_round", max(1, round(cfg.sac.update_every / cfg.sac.decision_every)))
+    return cfg
 
 
 #: Fields the CLI does not expose because they are derived from others.
