@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 
 from latent_mpc.cliargs import add_config_args, config_from_args, flag
@@ -228,6 +229,11 @@ def main(argv: list[str] | None = None) -> int:
     from latent_mpc.harness.render import RenderError
 
     except_types = (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError, RenderError)
+
+    def terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, terminate)
     try:
         ns.func(ns)
     except ConfigError as exc:

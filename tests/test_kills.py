@@ -119,3 +119,41 @@ def test_a_kill_inside_a_checkpoint_write_keeps_the_previous_checkpoint(tmp_path
     res = _cli("train", "--resume", str(run))
     out, _ = res.communicate(timeout=600)
     assert res.returncode == 0 and f"at step {meta['step']} " in out, out
+
+
+def _children(pid: int) -> set[int]:
+    """Live processes whose parent is ``pid`` (from /proc)."""
+    out = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.add(int(d.name))
+    return out
+
+
+def test_sigterm_stops_training_and_its_workers(tmp_path):
+    """SIGTERM (a scheduler's stop) ends train with 143 and takes its collection workers with it."""
+    run = tmp_path / "run"
+    proc = _cli("train", *TRAIN, "--method", "vanilla-rl", "--train.workers", "2", "--out", str(run))
+    _wait_for(lambda: _steps_logged(run) > 0, proc)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 20
+    while any(_running(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    alive = [w for w in workers if _running(w)]
+    assert not alive, f"workers outlived the run: {alive}"
+
+
+def _running(pid: int) -> bool:
+    """A process that exists and is not a zombie (an exited child nobody has reaped yet)."""
+    try:
+        return (Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
