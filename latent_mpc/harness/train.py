@@ -7,8 +7,9 @@ has seen every update owed before that step). The learner sees rewards clipped a
 ``sac.reward_clip`` and scaled by ``sac.reward_scale``, and a terminal flag only for
 ``sac.terminal_reasons``. Collection always runs ``train.workers`` worker processes (one SUMO each);
 validations run the deterministic policy on the seeds ``train.eval_seed`` + i, spread over
-``train.workers`` processes like a comparison's trials. At a checkpoint the episodes in flight are abandoned and the next ones started (seeded from the run
-seed and their index), so a resumed run continues exactly as an uninterrupted one would.
+``train.workers`` processes like a comparison's trials. At a checkpoint the episodes in flight are
+abandoned and the next ones started (seeded from the run seed and their index), so a resumed run
+continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
