@@ -1,4 +1,5 @@
-"""Assemble one Table I from compare runs on the same trials, one method each, keeping each run's own rows.
+"""Assemble one table from compare (or noise / transfer) runs on the same trials, one method each,
+keeping each run's own rows.
 
 A compare run is deterministic per (method, trial seed), so rows of different runs over the same
 trials belong in one table; every source run is recorded in ``sources.json`` with its revision.
@@ -18,7 +19,8 @@ from latent_mpc.harness.compare import format_table
 
 
 def combine(out: Path, sources: dict[str, Path]) -> Path:
-    """Write OUT/table.csv, table.md, episodes.csv and sources.json from the methods' source runs."""
+    """Write OUT/table.csv, episodes.csv, sources.json and, for a Table I (one row per method),
+    table.md from the methods' source runs."""
     out.mkdir(parents=True, exist_ok=True)
     tables, episodes, info = [], [], {}
     seeds = set()
@@ -36,7 +38,8 @@ def combine(out: Path, sources: dict[str, Path]) -> Path:
     table = pd.concat(tables, ignore_index=True)
     table.to_csv(out / "table.csv", index=False)
     pd.concat(episodes, ignore_index=True).to_csv(out / "episodes.csv", index=False)
-    (out / "table.md").write_text(format_table(table) + "\n")
+    if not table.method.duplicated().any():  # noise / transfer tables have a row per level
+        (out / "table.md").write_text(format_table(table) + "\n")
     (out / "sources.json").write_text(json.dumps(info, indent=2) + "\n")
     first = next(iter(sources.values()))
     shutil.copy(first / "config.json", out / "config.json")
@@ -45,4 +48,4 @@ def combine(out: Path, sources: dict[str, Path]) -> Path:
 
 if __name__ == "__main__":
     pairs = dict(a.split("=", 1) for a in sys.argv[2:])
-    print(combine(Path(sys.argv[1]), {m: Path(r) for m, r in pairs.items()}) / "table.md")
+    print(combine(Path(sys.argv[1]), {m: Path(r) for m, r in pairs.items()}))
