@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 
 from latent_mpc.cliargs import add_config_args, config_from_args, flag
@@ -229,11 +228,9 @@ def main(argv: list[str] | None = None) -> int:
     from latent_mpc.harness.render import RenderError
 
     except_types = (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError, RenderError)
+    from latent_mpc.harness import stopping
 
-    def terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, terminate)
+    stopping.install()  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
     try:
         ns.func(ns)
     except ConfigError as exc:

@@ -35,6 +35,7 @@ from latent_mpc.atomic import replacing
 from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.episodes import rates
 from latent_mpc.harness.methods import USES_ORACLE, method_env, save_policy
+from latent_mpc.harness import stopping
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
 from latent_mpc.learning import checkpoint
@@ -318,68 +319,70 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     left = np.zeros(n, dtype=int)  # ... the env steps it is still held for (0: decide now) ...
     start_obs, ret, disc = np.zeros((n, obs_dim), dtype=np.float32), np.zeros(n), np.ones(n)  # ... its transition
     try:
-        while step < tc.total_steps:
-            if collector.vec is None:
-                collector.start()
-                left[:] = 0  # a (re)started pool begins new episodes: decide afresh
-            need = left == 0
-            if need.any():
-                if step < cfg.sac.init_random_steps:
-                    held[need] = rng.uniform(low, high, size=(int(need.sum()), len(low)))
-                else:
-                    held[need] = agent.act(collector.obs[need].reshape(-1, obs_dim), deterministic=False)
-                start_obs[need], ret[need], disc[need], left[need] = collector.obs[need], 0.0, 1.0, hold
-            collector.send(held)
-            owed = updates_due(cfg.sac, step) - agent.updates  # on the data so far, while the workers step
-            if owed > 0:
-                losses = agent.update(owed) or losses
-            out_step = collector.receive()
-            if out_step is None:
-                left[:] = 0
-                continue
-            r, o2, terminal, done, rows = out_step
-            ret += disc * r
-            disc *= gamma
-            left -= 1
-            fin = (left == 0) | done
-            if fin.any():  # a decision's transition ends: after its held steps, or with its episode
-                agent.store(start_obs[fin], held[fin], ret[fin], o2[fin], terminal[fin])
-            left[done] = 0
-            step += n
-            ep_steps += n
-            progress.update(n, steps=n, note=f"episodes {collector.episode}  recent success "
-                                             f"{np.mean(recent[-20:]) if recent else 0:.0%}")
-            for row in rows:
-                dt = time.perf_counter() - t_ep
-                recent.append(row["success"])
-                row.update(step=step, env_steps_per_s=ep_steps / max(dt, 1e-9), updates=agent.updates,
-                           updates_per_s=(agent.updates - upd_ep) / max(dt, 1e-9),
-                           wall_s=time.perf_counter() - t_start, **losses)
-                metrics.write(row)
-                ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
-            if step >= next_eval:  # the collection workers keep their episodes meanwhile
-                res = evaluate(cfg, run, agent, step)
-                res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
-                evals.write(res)
-                log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
-                         f"{res['collision_rate']:.0%} timeout {res['timeout_rate']:.0%} speed "
-                         f"{res['mean_speed_mps']:.2f} m/s wall {res['wall_s']:.0f}s")
-                next_eval += tc.eval_every
-                if res["success_rate"] > best:
-                    best = res["success_rate"]
-                    save_policy(run / "best_policy.pt", agent, tc.method, cfg,
-                                {"step": step, "eval": res, "seed": tc.seed})
-                if res["success_rate"] >= tc.stop_at_success:
-                    log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
-                    break
-            if step >= next_ckpt:
-                next_ckpt += tc.checkpoint_every
-                saved = step
-                _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval,
-                            next_ckpt, best, tc.keep_checkpoints)
-                if step < tc.total_steps:
-                    collector.cut()  # what a resume from this checkpoint does first
+        with stopping.deferred():  # a SIGTERM waits for the next iteration (see harness.stopping)
+            while step < tc.total_steps:
+                stopping.checkpoint()  # a SIGTERM that arrived during the last iteration stops here
+                if collector.vec is None:
+                    collector.start()
+                    left[:] = 0  # a (re)started pool begins new episodes: decide afresh
+                need = left == 0
+                if need.any():
+                    if step < cfg.sac.init_random_steps:
+                        held[need] = rng.uniform(low, high, size=(int(need.sum()), len(low)))
+                    else:
+                        held[need] = agent.act(collector.obs[need].reshape(-1, obs_dim), deterministic=False)
+                    start_obs[need], ret[need], disc[need], left[need] = collector.obs[need], 0.0, 1.0, hold
+                collector.send(held)
+                owed = updates_due(cfg.sac, step) - agent.updates  # on the data so far, while the workers step
+                if owed > 0:
+                    losses = agent.update(owed) or losses
+                out_step = collector.receive()
+                if out_step is None:
                     left[:] = 0
+                    continue
+                r, o2, terminal, done, rows = out_step
+                ret += disc * r
+                disc *= gamma
+                left -= 1
+                fin = (left == 0) | done
+                if fin.any():  # a decision's transition ends: after its held steps, or with its episode
+                    agent.store(start_obs[fin], held[fin], ret[fin], o2[fin], terminal[fin])
+                left[done] = 0
+                step += n
+                ep_steps += n
+                progress.update(n, steps=n, note=f"episodes {collector.episode}  recent success "
+                                                 f"{np.mean(recent[-20:]) if recent else 0:.0%}")
+                for row in rows:
+                    dt = time.perf_counter() - t_ep
+                    recent.append(row["success"])
+                    row.update(step=step, env_steps_per_s=ep_steps / max(dt, 1e-9), updates=agent.updates,
+                               updates_per_s=(agent.updates - upd_ep) / max(dt, 1e-9),
+                               wall_s=time.perf_counter() - t_start, **losses)
+                    metrics.write(row)
+                    ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
+                if step >= next_eval:  # the collection workers keep their episodes meanwhile
+                    res = evaluate(cfg, run, agent, step)
+                    res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
+                    evals.write(res)
+                    log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
+                             f"{res['collision_rate']:.0%} timeout {res['timeout_rate']:.0%} speed "
+                             f"{res['mean_speed_mps']:.2f} m/s wall {res['wall_s']:.0f}s")
+                    next_eval += tc.eval_every
+                    if res["success_rate"] > best:
+                        best = res["success_rate"]
+                        save_policy(run / "best_policy.pt", agent, tc.method, cfg,
+                                    {"step": step, "eval": res, "seed": tc.seed})
+                    if res["success_rate"] >= tc.stop_at_success:
+                        log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
+                        break
+                if step >= next_ckpt:
+                    next_ckpt += tc.checkpoint_every
+                    saved = step
+                    _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval,
+                                next_ckpt, best, tc.keep_checkpoints)
+                    if step < tc.total_steps:
+                        collector.cut()  # what a resume from this checkpoint does first
+                        left[:] = 0
     finally:
         collector.close()
     if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
