@@ -225,11 +225,10 @@ def main(argv: list[str] | None = None) -> int:
     from latent_mpc.learning.checkpoint import CheckpointError
     from latent_mpc.sim import NetError, SumoError, TrafficError
 
+    from latent_mpc.harness import stopping
     from latent_mpc.harness.render import RenderError
 
     except_types = (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError, RenderError)
-    from latent_mpc.harness import stopping
-
     stopping.install()  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
     try:
         ns.func(ns)

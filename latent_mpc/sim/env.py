@@ -221,13 +221,6 @@ class RingRoadEnv(gym.Env):
         excess = max(abs(y) + footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)
                      - self.road.half_width_m, 0.0)
         x_tilde = self.x_goal_m - x
-        if self.oracle and len(present):
-            hint = self._pseg[present] if (self._pseg[present] >= 0).all() else None
-            ox, oy, opsi, pseg = to_frenet(line, poses[:, 0], poses[:, 1], poses[:, 2], x_hint=x, seg_hint=hint)
-            self._pseg[present] = pseg
-            oracle = np.column_stack([ox, oy, opsi, poses[:, :4], sizes, poses[:, 4]])
-        else:
-            oracle = np.zeros((0, len(ORACLE_COLUMNS)))
         lidar = self.lidar.scan(X, Y, yaw, boxes, corners)
         if cfg.lidar.rate:
             rate = range_rate(lidar, self._prev_lidar, cfg.step_s, cfg.lidar.rate_max_mps)
@@ -267,9 +260,21 @@ class RingRoadEnv(gym.Env):
             "t_s": self.steps * cfg.step_s,
         }
         if self.oracle:
-            info.update(oracle=oracle, oracle_ids=[self.ids[i] for i in present],
-                        oracle_types=[self.types[i].name for i in present])
+            info.update(self._oracle(present, poses, sizes, x))
         return obs, info
+
+    def _oracle(self, present: list[int], poses: np.ndarray, sizes: np.ndarray, ego_x: float) -> dict:
+        """``info['oracle']`` (ORACLE_COLUMNS per present participant) with their ids and types."""
+        if present:
+            hint = self._pseg[present] if (self._pseg[present] >= 0).all() else None
+            ox, oy, opsi, pseg = to_frenet(self.road.centerline, poses[:, 0], poses[:, 1], poses[:, 2], x_hint=ego_x,
+                                           seg_hint=hint)
+            self._pseg[present] = pseg
+            oracle = np.column_stack([ox, oy, opsi, poses[:, :4], sizes, poses[:, 4]])
+        else:
+            oracle = np.zeros((0, len(ORACLE_COLUMNS)))
+        return {"oracle": oracle, "oracle_ids": [self.ids[i] for i in present],
+                "oracle_types": [self.types[i].name for i in present]}
 
     def close(self):
         """Close SUMO and remove the temporary route file."""
