@@ -20,8 +20,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from latent_mpc.config import Config, replace_path  # noqa: E402
-from latent_mpc.harness.methods import with_policy_ranges  # noqa: E402
-from latent_mpc.harness.compare import default_policy  # noqa: E402
 from latent_mpc.harness.progress import Progress  # noqa: E402
 from latent_mpc.harness.soak import growth, soak  # noqa: E402
 
@@ -36,7 +34,6 @@ def main() -> None:
     args = ap.parse_args()
     cfg = replace_path(Config(), "env.episode.max_steps", args.max_steps)
     cfg = replace_path(cfg, "eval.log_steps", True)
-    cfg = with_policy_ranges(cfg, default_policy("ours"))
     df = soak(cfg, args.episodes, {}, args.seed, Progress(args.episodes, "soak", every_s=10.0))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

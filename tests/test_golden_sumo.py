@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from latent_mpc.config import METHODS, Config, replace_path
-from latent_mpc.harness.compare import default_policy, release_env, run_trials
-from latent_mpc.harness.methods import with_policy_ranges
+from latent_mpc.harness.compare import release_env, run_trials
 
 GOLDEN = Path(__file__).with_name("golden_sumo.json")
 COLUMNS = ["X", "Y", "yaw", "v", "a", "delta", "reward"]
@@ -23,7 +22,6 @@ COLUMNS = ["X", "Y", "yaw", "v", "a", "delta", "reward"]
 def episodes():
     cfg = replace_path(Config(), "env.episode.max_steps", 20)
     cfg = replace_path(cfg, "env.traffic.mode", "simplified")
-    cfg = with_policy_ranges(cfg, default_policy("ours"))
     out = {}
     try:
         for m in METHODS:

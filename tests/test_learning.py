@@ -10,7 +10,7 @@ import torch
 
 from latent_mpc.cli import main
 from latent_mpc.config import Config, replace_path
-from latent_mpc.harness.methods import PolicyError, load_policy, with_policy_ranges
+from latent_mpc.harness.methods import PolicyError, load_policy, policy_config
 from latent_mpc.harness.train import train
 from latent_mpc.learning import checkpoint
 
@@ -89,6 +89,9 @@ def test_policy_file_checks(vanilla_run, tmp_path):
         load_policy(vanilla_run / "policy.pt", "vanilla-rl", 40, cfg)
     with pytest.raises(PolicyError, match="does not exist"):
         load_policy(tmp_path / "none.pt", "vanilla-rl", 77, cfg)
+    # Vanilla-RL's file sets only its observation, never the MPCs' goal (Hard/Soft-MPC keep theirs)
+    other = replace_path(Config(), "mpc.goal_speed_mps", 9.0)
+    assert policy_config(other, "vanilla-rl", vanilla_run / "policy.pt").mpc == other.mpc
     bad = tmp_path / "bad.pt"
     shutil.copy(vanilla_run / "policy.pt", bad)
     shutil.copy(vanilla_run / "policy.json", tmp_path / "bad.json")
@@ -97,8 +100,8 @@ def test_policy_file_checks(vanilla_run, tmp_path):
         load_policy(bad, "vanilla-rl", 77, cfg)
 
 
-def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_path):
-    narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5)}
+def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goal(tmp_path):
+    narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5), "mpc.goal_speed_mps": 8.0}
     run = train(tiny("ours", **{"train.total_steps": 400, "sac.init_random_steps": 300, "train.checkpoint_every": 200,
                                 **narrow}), tmp_path / "ours")
     import pandas as pd
@@ -110,9 +113,10 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges(tmp_pat
     assert (m.converged_pct * m.steps).sum() / m.steps.sum() >= 99.0
     blob = torch.load(run / "policy.pt", weights_only=False)
     assert blob["method"] == "ours" and len(blob["action_low"]) == 8 and blob["action_space"] == "unit"
-    cfg = with_policy_ranges(Config(), run / "policy.pt")
+    cfg = policy_config(Config(), "ours", run / "policy.pt")
     assert cfg.mpc.ranges.y_ref_m == (-4.0, 4.0) and cfg.mpc.ranges.psi_ref_rad == (-0.5, 0.5)
     assert cfg.mpc.ranges.x_ref_m == Config().mpc.ranges.x_ref_m
+    assert cfg.mpc.goal_speed_mps == 8.0 and cfg.mpc.goal_lookahead_m == Config().mpc.goal_lookahead_m
     paper_box = gym.spaces.Box(*(np.array(b, dtype=np.float32) for b in Config().mpc.ranges.low_high()))
     with pytest.raises(PolicyError, match="other mpc.ranges"):
         load_policy(run / "policy.pt", "ours", 77, Config(), paper_box)
@@ -139,7 +143,7 @@ def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
     from latent_mpc.sim import RingRoadEnv
 
     path = default_policy(method)
-    cfg = with_policy_ranges(Config(), path) if method == "ours" else Config()
+    cfg = policy_config(Config(), method, path)
     env = method_env(method, RingRoadEnv(cfg.env), cfg.mpc)
     try:
         agent = load_policy(path, method, env.observation_space.shape[0], cfg, env.action_space)

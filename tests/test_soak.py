@@ -3,8 +3,6 @@
 import pytest
 
 from latent_mpc.config import Config, replace_path
-from latent_mpc.harness.compare import default_policy
-from latent_mpc.harness.methods import with_policy_ranges
 from latent_mpc.harness.soak import growth, soak
 
 #: The 1,000-episode soak (README, benchmarks/soak.py) grew RSS by this much per episode after its
@@ -15,7 +13,6 @@ SOAK_MB_PER_EPISODE = 0.0187
 @pytest.mark.slow
 def test_short_soak_has_no_nan_and_bounded_growth():
     cfg = replace_path(Config(), "env.episode.max_steps", 25)
-    cfg = with_policy_ranges(cfg, default_policy("ours"))
     df = soak(cfg, 64, {}, seed=90_000)
     assert len(df) == 64 and set(df.method) == {"ours", "vanilla-rl", "hard-mpc", "soft-mpc"}
     assert set(df.traffic) == {"full", "simplified"}

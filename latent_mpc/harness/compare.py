@@ -24,7 +24,7 @@ from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
 from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
-                                        with_policy_observation, with_policy_ranges)
+                                        policy_config, policy_interface)
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
 from latent_mpc.harness.stats import wilson
@@ -78,15 +78,19 @@ def release_env() -> None:
 
 def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], first_index: int,
                log_steps: bool) -> tuple[list[dict], pd.DataFrame | None, pd.DataFrame | None]:
-    """Run ``seeds`` for one method in this process; returns episode rows and optional step logs."""
+    """Run ``seeds`` for one method in this process; returns episode rows and optional step logs.
+
+    A learned method runs under its policy file's interface (:func:`policy_config`)."""
+    if method in TRAINABLE:
+        policy = policy or str(default_policy(method))
+        cfg = policy_config(cfg, method, policy)
     base = _env_for(cfg)
     env = method_env(method, base, cfg.mpc)
     if cfg.eval.noise_pct > 0:
         env = ObservationNoise(env, cfg.eval.noise_pct)
     agent = None
     if method in TRAINABLE:
-        agent = load_policy(policy or default_policy(method), method, env.observation_space.shape[0], cfg,
-                            env.action_space)
+        agent = load_policy(policy, method, env.observation_space.shape[0], cfg, env.action_space)
     ctl = controller(method, env, cfg, agent)
     logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
     rows = []
@@ -103,6 +107,11 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     return rows, steps, veh
 
 
+def _interfaces(policies: dict[str, str]) -> dict[str, dict]:
+    """For the run's record: the fields each learned method's trials take from its policy file."""
+    return {m: policy_interface(m, path) for m, path in policies.items()}
+
+
 def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None], label: str = "trials",
                      store: JobStore | None = None) -> tuple[list[dict], list[pd.DataFrame], list[pd.DataFrame]]:
     """All trials of all methods, in jobs of CHUNK trials on ``eval.backend``: (rows, step logs, vehicle logs).
@@ -111,10 +120,7 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
     backend writes the same tables; with ``store``, finished jobs are kept for a resume.
     """
     ev = cfg.eval
-    # a learned method's environment gives the observation its policy was trained on
-    cfgs = {m: with_policy_observation(cfg, m, policies.get(m) or default_policy(m)) if m in TRAINABLE else cfg
-            for m in methods}
-    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfgs[m], m, policies.get(m), list(range(ev.seed + i, ev.seed +
+    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfg, m, policies.get(m), list(range(ev.seed + i, ev.seed +
                 min(i + CHUNK, ev.trials))), i, ev.log_steps), size=min(CHUNK, ev.trials - i))
             for m in methods for i in range(0, ev.trials, CHUNK)]
     progress = Progress(len(methods) * ev.trials, label)
@@ -195,11 +201,6 @@ def format_table(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def _resolve_policy_ranges(cfg: Config, methods: list[str], policies: dict[str, str | None]) -> Config:
-    """Ours is evaluated in the z ranges its policy was trained in (recorded in the run's config)."""
-    return with_policy_ranges(cfg, policies.get("ours") or default_policy("ours")) if "ours" in methods else cfg
-
-
 def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], out: str | Path | None,
             resume: str | Path | None = None) -> Path:
     """The comparison of Table I; writes table.csv, table.md, episodes.csv and the step logs.
@@ -223,10 +224,10 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
         for m in methods:
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
-        cfg = _resolve_policy_ranges(cfg, methods, policies)
         run = new_run_dir("compare", cfg.eval.seed, out)
         policies = {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
-        write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, "policies": policies})
+        write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, "policies": policies,
+                                                  "policy_interfaces": _interfaces(policies)})
     rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
     table = summarize(rows, cfg.eval.seed)
     _write(run, rows, steps, veh, table, {})
@@ -238,9 +239,10 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
 def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dict[str, object]]],
            methods: list[str], policies: dict, out, extra: dict) -> tuple[Path, pd.DataFrame, list[dict]]:
     """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
-    cfg = _resolve_policy_ranges(cfg, methods, policies)
     run = new_run_dir(kind, cfg.eval.seed, out)
-    write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, **extra})
+    used = {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, "policies": used,
+                                              "policy_interfaces": _interfaces(used), **extra})
     all_rows, tables = [], []
     for label, overrides in variants:
         c = replace_path(cfg, "eval.log_steps", False)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,6 +29,8 @@ from latent_mpc.sim import RingRoadEnv
 
 USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
 POLICY_FORMAT = "latent-mpc-policy/1"
+#: ours' MPC settings a policy file records beside its z box (its references were learned against them)
+POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m")
 
 
 class PolicyError(RuntimeError):
@@ -102,6 +105,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
             "decision_every": agent.every, "lidar_rate": cfg.env.lidar.rate,
+            **({key: getattr(cfg.mpc, key) for key in POLICY_MPC_FIELDS} if method == "ours" else {}),
             "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
@@ -156,27 +160,33 @@ def _read_policy(path: Path, method: str) -> dict:
     return blob
 
 
-def with_policy_ranges(cfg: Config, path: str | Path) -> Config:
-    """``cfg`` with ours' z ranges set to the action box the policy at ``path`` was trained in.
-
-    The decision ranges are part of a learned policy's interface (its tanh squashes onto them), so
-    evaluating it under other ranges would change what its outputs mean.
+def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
+    """The config fields (dotted path -> value) the policy at ``path`` was trained under and must be
+    evaluated under: its observation (``env.lidar.rate``) and, for ours, the z box its tanh squashes
+    onto (``mpc.ranges``) and the goal state its MPC tracks beside the learned reference
+    (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``; a file from before they were recorded was
+    trained with their defaults and sets neither).
     """
-    blob = _read_policy(Path(path), "ours")
-    lo, hi = blob["action_low"], blob["action_high"]
-    pairs = [(lo[i], hi[i]) for i in range(8)]
-    if any(p != pairs[4] for p in pairs[5:]):
-        raise PolicyError(f"{path}: the four Q_ref ranges differ ({pairs[4:]}); DecisionRanges has one q_ref range")
-    ranges = DecisionRanges(x_ref_m=pairs[0], y_ref_m=pairs[1], psi_ref_rad=pairs[2], v_ref_mps=pairs[3],
-                            q_ref=pairs[4])
-    return replace_path(cfg, "mpc.ranges", ranges)
-
-
-def with_policy_observation(cfg: Config, method: str, path: str | Path) -> Config:
-    """``cfg`` with the observation the policy at ``path`` was trained on (``lidar.rate`` or not), so
-    its environment gives the features the policy reads."""
     blob = _read_policy(Path(path), method)
-    return replace_path(cfg, "env.lidar.rate", bool(blob.get("lidar_rate", False)))
+    out: dict[str, Any] = {"env.lidar.rate": bool(blob.get("lidar_rate", False))}
+    if method == "ours":
+        lo, hi = blob["action_low"], blob["action_high"]
+        pairs = [(lo[i], hi[i]) for i in range(8)]
+        if any(p != pairs[4] for p in pairs[5:]):
+            raise PolicyError(f"{path}: the four Q_ref ranges differ ({pairs[4:]}); DecisionRanges has one q_ref "
+                              "range")
+        out["mpc.ranges"] = DecisionRanges(x_ref_m=pairs[0], y_ref_m=pairs[1], psi_ref_rad=pairs[2],
+                                           v_ref_mps=pairs[3], q_ref=pairs[4])
+        out.update({f"mpc.{key}": blob[key] for key in POLICY_MPC_FIELDS if key in blob})
+    return out
+
+
+def policy_config(cfg: Config, method: str, path: str | Path) -> Config:
+    """``cfg`` with :func:`policy_interface` applied. The goal fields belong to ours' MPC only, so
+    Hard/Soft-MPC keep a config of their own."""
+    for key, value in policy_interface(method, path).items():
+        cfg = replace_path(cfg, key, value)
+    return cfg
 
 
 def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,

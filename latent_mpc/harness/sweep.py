@@ -22,7 +22,6 @@ from latent_mpc.cliargs import parse_value
 from latent_mpc.config import Config, ConfigError, replace_path
 from latent_mpc.harness.compare import evaluate_methods, release_env
 from latent_mpc.harness.dispatch import Job, run_jobs, session
-from latent_mpc.harness.methods import with_policy_ranges
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
 from latent_mpc.harness.stats import wilson
 
@@ -90,8 +89,6 @@ def _evaluate(runs: list, method: str) -> list[dict]:
             if not pol.exists():
                 continue
             ce = replace_path(c, "eval.log_steps", False)
-            if method == "ours":
-                ce = with_policy_ranges(ce, pol)
             trials, _, _ = evaluate_methods(ce, [method], {flag: str(pol)}, f"{r.name} {which}")
             k, n = sum(t["success"] for t in trials), len(trials)
             lo, hi = wilson(k, n)
