@@ -39,12 +39,14 @@ train: setup
 	$(BIN)/python -m latent_mpc train --method $(METHOD) --traffic $(TRAFFIC) --train.seed $(SEED) \
 		--train.workers $(WORKERS) $(ARGS)
 
-# The training study: every seed in SEEDS for ours and Vanilla-RL, one run each under runs/study/<method>-s<seed>
+# The training study: every seed in SEEDS for each of STUDY_METHODS, one run each under $(STUDY)/<method>-s<seed>
 # (a finished run is kept, an interrupted one resumed); study-eval runs each final and selected policy on Table I's
-# trials (runs/study/<run>/table1-<which>/).
+# trials ($(STUDY)/<run>/table1-<which>/).
 SEEDS ?= 0 1 2
+STUDY ?= runs/study
+STUDY_METHODS ?= ours vanilla-rl
 study: setup
-	@for m in ours vanilla-rl; do for s in $(SEEDS); do d=runs/study/$$m-s$$s; \
+	@for m in $(STUDY_METHODS); do for s in $(SEEDS); do d=$(STUDY)/$$m-s$$s; \
 	  if [ -f $$d/policy.pt ]; then echo "$$d is finished"; \
 	  elif [ -d $$d/checkpoints ]; then $(BIN)/python -m latent_mpc train --resume $$d || exit 1; \
 	  else $(BIN)/python -m latent_mpc train --method $$m --traffic $(TRAFFIC) --train.seed $$s \
@@ -52,7 +54,7 @@ study: setup
 	    || exit 1; fi; done; done
 
 study-eval: setup
-	@for d in runs/study/*-s*; do m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
+	@for d in $(STUDY)/*-s*; do m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
 	  || echo --policy-vanilla); for w in policy best_policy; do [ -f $$d/table1-$$w/table.csv ] || \
 	  $(BIN)/python -m latent_mpc compare --methods $$m $$flag $$d/$$w.pt --trials $(TRIALS) --seed 1000 \
 	    --traffic simplified --workers $(WORKERS) --eval.log-steps false --out $$d/table1-$$w $(ARGS) || exit 1; done; done

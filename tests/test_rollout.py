@@ -38,3 +38,20 @@ def test_rollout_writes_logs_with_schema(tmp_path, make_env):
     assert np.allclose(rows[lidar_cols].to_numpy()[0], obs[4:])
     obs, *_ = env.step(ctl(obs, info))
     assert np.allclose(rows[lidar_cols].to_numpy()[1], obs[4:])
+
+
+def test_progress_of_a_resumed_job_rates_only_the_new_work():
+    import io
+    import re
+    import time
+
+    from latent_mpc.harness.progress import Progress
+
+    out = io.StringIO()
+    p = Progress(1000, "steps", every_s=0.0, stream=out, done=900)
+    time.sleep(0.3)
+    p.update(10)
+    count, rate, eta = re.search(r"(\d+)/1000\s+([\d.]+)/s .* ETA (\d+)s", out.getvalue()).groups()
+    assert int(count) == 910
+    assert float(rate) <= 10 / 0.3  # 10 items in >= 0.3 s, not 910
+    assert int(eta) >= 2  # 90 left at >= 0.3 s per 10 (~2.7 s; counting the resumed 900 would say 0)

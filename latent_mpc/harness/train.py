@@ -307,8 +307,7 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         dropped += evals.keep(lambda r: int(r["step"]) <= step)
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
-    progress = Progress(tc.total_steps, "train steps", every_s=5.0)
-    progress.done = step
+    progress = Progress(tc.total_steps, "train steps", every_s=5.0, done=step)
     t_start = time.perf_counter() - wall0
     losses: dict[str, float] = {}
     ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
