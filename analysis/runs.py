@@ -18,15 +18,16 @@ import pandas as pd
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
-KINDS = ("train", "compare", "steps", "noise", "transfer")
+KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
 #: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from. ``steps`` is a
-#: small comparison with per-step logs (Table I's first trials), small enough to commit.
+#: small comparison with per-step logs (Table I's first trials), small enough to commit; ``references`` the
+#: shipped ours on all of Table I's trials with the per-step columns its references need.
 RESULTS = {"train": "train-recipe", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-recipe",
-           "transfer": "transfer-recipe"}
+           "transfer": "transfer-recipe", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s0"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
-           "transfer": "table.csv"}
+           "transfer": "table.csv", "references": "steps.parquet"}
 
 
 def _examples() -> bool:
@@ -34,7 +35,7 @@ def _examples() -> bool:
 
 
 def pick(kind: str) -> Path:
-    """Run directory of ``kind`` (train | compare | steps | noise | transfer) for a notebook to show."""
+    """Run directory of ``kind`` (train | compare | steps | noise | transfer | references) for a notebook to show."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}")
     env = os.environ.get(f"LATENT_MPC_{kind.upper()}_RUN")
@@ -43,7 +44,7 @@ def pick(kind: str) -> Path:
     real = RESULTS_DIR / RESULTS[kind] / (SHIPPED_TRAIN_RUN if kind == "train" else "")
     if not _examples() and (real / _MARKER[kind]).exists():
         return real
-    return EXAMPLES / ("compare" if kind == "steps" else kind)
+    return EXAMPLES / ("compare" if kind in ("steps", "references") else kind)
 
 
 def train_runs() -> dict[str, Path]:
@@ -117,3 +118,22 @@ def lane_change_episode(ref: pd.DataFrame) -> int:
         return 0
     span = ref.groupby("episode").y_ego.agg(lambda y: y.max() - y.min())
     return int(span.idxmax())
+
+
+def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, before_s: float = 1.0,
+                    step_s: float = 0.1) -> pd.DataFrame:
+    """One row per lane change of the ego (its centre crossing a lane boundary) in a
+    :func:`references_vs_traffic` table: how far the learned y_ref led the ego toward the new lane
+    ``before_s`` earlier (``lead_m`` > 0: y_ref was already on the new lane's side of the ego)."""
+    bounds = (np.arange(1, lanes) - lanes / 2) * lane_width_m  # lane boundaries, lateral offsets [m]
+    k = int(round(before_s / step_s))
+    rows = []
+    for ep, e in ref.groupby("episode"):
+        y, yr = e.y_ego.to_numpy(), e.y_ref.to_numpy()
+        for b in bounds:
+            for i in np.flatnonzero(np.sign(y[1:] - b) != np.sign(y[:-1] - b)) + 1:
+                if i >= k:
+                    side = np.sign(y[i] - y[i - 1])
+                    rows.append({"episode": ep, "t": e.t.iloc[i], "boundary_m": b,
+                                 "lead_m": side * (yr[i - k] - y[i - k])})
+    return pd.DataFrame(rows, columns=["episode", "t", "boundary_m", "lead_m"])
