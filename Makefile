@@ -54,7 +54,7 @@ study: setup
 	    || exit 1; fi; done; done
 
 study-eval: setup
-	@for d in $(STUDY)/*-s*; do m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
+	@for d in $(STUDY)/*-s*/; do d=$${d%/}; m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
 	  || echo --policy-vanilla); for w in policy best_policy; do [ -f $$d/table1-$$w/table.csv ] || \
 	  $(BIN)/python -m latent_mpc compare --methods $$m $$flag $$d/$$w.pt --trials $(TRIALS) --seed 1000 \
 	    --traffic simplified --workers $(WORKERS) --eval.log-steps false --out $$d/table1-$$w $(ARGS) || exit 1; done; done

@@ -47,10 +47,11 @@ def pick(kind: str) -> Path:
     return EXAMPLES / ("compare" if kind in ("steps", "references") else kind)
 
 
-def train_runs() -> dict[str, Path]:
-    """Every run of the training study by name (``ours-s0``, ``vanilla-rl-s1``, ...): the committed
-    results, or the examples (``ours``, ``vanilla-rl``) with ``LATENT_MPC_EXAMPLES=1``."""
-    root = RESULTS_DIR / RESULTS["train"]
+def train_runs(study: str = RESULTS["train"]) -> dict[str, Path]:
+    """Every run of a multi-seed study by name (``ours-s0``, ``vanilla-rl-s1``, ...): the committed
+    results under ``analysis/results/<study>`` (default: the recipe study; ablation studies live in
+    ``ablations/<name>``), or the examples (``ours``, ``vanilla-rl``) with ``LATENT_MPC_EXAMPLES=1``."""
+    root = RESULTS_DIR / study
     if not _examples() and root.exists():
         return {p.name: p for p in sorted(root.iterdir()) if (p / "metrics.csv").exists()}
     return {"ours": EXAMPLES / "train", "vanilla-rl": EXAMPLES / "train-vanilla"}
