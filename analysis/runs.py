@@ -121,8 +121,8 @@ def lane_change_episode(ref: pd.DataFrame) -> int:
     return int(span.idxmax())
 
 
-def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, before_s: float = 1.0,
-                    step_s: float = 0.1) -> pd.DataFrame:
+def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, step_s: float,
+                    before_s: float = 1.0) -> pd.DataFrame:
     """One row per lane change of the ego (its centre crossing a lane boundary) in a
     :func:`references_vs_traffic` table: how far the learned y_ref led the ego toward the new lane
     ``before_s`` earlier (``lead_m`` > 0: y_ref was already on the new lane's side of the ego)."""

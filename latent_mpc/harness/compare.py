@@ -107,6 +107,11 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     return rows, steps, veh
 
 
+def _policy_files(methods: list[str], policies: dict[str, str | None]) -> dict[str, str]:
+    """The policy file each learned method of ``methods`` uses: the given one, else the shipped one."""
+    return {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
+
+
 def _interfaces(policies: dict[str, str]) -> dict[str, dict]:
     """For the run's record: the fields each learned method's trials take from its policy file."""
     return {m: policy_interface(m, path) for m, path in policies.items()}
@@ -225,7 +230,7 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
         run = new_run_dir("compare", cfg.eval.seed, out)
-        policies = {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
+        policies = _policy_files(methods, policies)
         write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, "policies": policies,
                                                   "policy_interfaces": _interfaces(policies)})
     rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
@@ -240,7 +245,7 @@ def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dic
            methods: list[str], policies: dict, out, extra: dict) -> tuple[Path, pd.DataFrame, list[dict]]:
     """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
     run = new_run_dir(kind, cfg.eval.seed, out)
-    used = {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
+    used = _policy_files(methods, policies)
     write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, "policies": used,
                                               "policy_interfaces": _interfaces(used), **extra})
     all_rows, tables = [], []
