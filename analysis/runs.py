@@ -72,6 +72,36 @@ def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return m, ev
 
 
+def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
+    """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation curve, the
+    best and final validation, and the run's Table I evaluation of its final (``table1-policy``) and
+    selected (``table1-best_policy``, or the final one where they are the same step) policy. Missing
+    evaluations are NaN, so a study still running or the CI examples summarise too."""
+    rows = []
+    for name, path in train_runs(study).items():
+        _, ev = train_metrics(path)
+        row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": " / ".join(f"{100 * s:.0f}" for s in ev.success_rate) if len(ev) else ""}
+        if len(ev):
+            best = ev.loc[ev.success_rate.idxmax()]
+            row.update(best_step=int(best.step), best_pct=100 * best.success_rate, final_step=int(ev.step.iloc[-1]),
+                       final_pct=100 * ev.success_rate.iloc[-1])
+        for which, sub in (("final", "table1-policy"), ("selected", "table1-best_policy")):
+            t = path / sub / "table.csv"
+            if which == "selected" and not t.exists() and len(ev) and row["best_step"] == row["final_step"]:
+                t = path / "table1-policy" / "table.csv"
+            if t.exists():
+                r = pd.read_csv(t).iloc[0]
+                row.update({f"table1_{which}_{k}": r[k] for k in ("success_pct", "collision_pct", "timeout_pct",
+                                                                 "mean_speed_mps", "converged_pct")})
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    if not len(df):
+        return df
+    means = df.drop(columns=["best_step", "final_step"], errors="ignore").groupby("method").mean(numeric_only=True)
+    means = means.reset_index().assign(run=lambda m: m.method + " mean")
+    return pd.concat([df, means], ignore_index=True)
+
+
 def table(run: Path) -> pd.DataFrame:
     """table.csv of a compare / noise / transfer run."""
     return pd.read_csv(Path(run) / "table.csv")
