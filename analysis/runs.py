@@ -50,11 +50,12 @@ def pick(kind: str) -> Path:
 def train_runs(study: str = RESULTS["train"]) -> dict[str, Path]:
     """Every run of a multi-seed study by name (``ours-s0``, ``vanilla-rl-s1``, ...): the committed
     results under ``analysis/results/<study>`` (default: the recipe study; ablation studies live in
-    ``ablations/<name>``), or the examples (``ours``, ``vanilla-rl``) with ``LATENT_MPC_EXAMPLES=1``."""
+    ``ablations/<name>``; none if it is not there), or the examples (``ours``, ``vanilla-rl``) with
+    ``LATENT_MPC_EXAMPLES=1``."""
+    if _examples():
+        return {"ours": EXAMPLES / "train", "vanilla-rl": EXAMPLES / "train-vanilla"}
     root = RESULTS_DIR / study
-    if not _examples() and root.exists():
-        return {p.name: p for p in sorted(root.iterdir()) if (p / "metrics.csv").exists()}
-    return {"ours": EXAMPLES / "train", "vanilla-rl": EXAMPLES / "train-vanilla"}
+    return {p.name: p for p in sorted(root.iterdir()) if (p / "metrics.csv").exists()} if root.exists() else {}
 
 
 def config(run: Path) -> dict:
