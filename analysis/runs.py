@@ -74,14 +74,15 @@ def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
-    """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation curve, the
-    best and final validation, and the run's Table I evaluation of its final (``table1-policy``) and
+    """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation
+    curve, the best and final validation, and the run's Table I evaluation of its final (``table1-policy``) and
     selected (``table1-best_policy``, or the final one where they are the same step) policy. Missing
     evaluations are NaN, so a study still running or the CI examples summarise too."""
     rows = []
     for name, path in train_runs(study).items():
         _, ev = train_metrics(path)
-        row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": " / ".join(f"{100 * s:.0f}" for s in ev.success_rate) if len(ev) else ""}
+        curve = " / ".join(f"{100 * s:.0f}" for s in ev.success_rate) if len(ev) else ""
+        row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": curve}
         if len(ev):
             best = ev.loc[ev.success_rate.idxmax()]
             row.update(best_step=int(best.step), best_pct=100 * best.success_rate, final_step=int(ev.step.iloc[-1]),
