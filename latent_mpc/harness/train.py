@@ -383,12 +383,15 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                         collector.cut()  # what a resume from this checkpoint does first
                         left[:] = 0
     finally:
-        collector.close()
-    if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
-        _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
-                    best, tc.keep_checkpoints)
-    save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
-                                                             "wall_s": time.perf_counter() - t_start})
+        with stopping.deferred():  # a SIGTERM after the last step waits for the pool to close ...
+            collector.close()
+    with stopping.deferred():  # ... and for the final checkpoint and policy to be written
+        if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
+            _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
+                        best, tc.keep_checkpoints)
+        save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
+                                                                 "wall_s": time.perf_counter() - t_start})
+    stopping.checkpoint()  # then it stops the command (143), with nothing half written
     return run
 
 
