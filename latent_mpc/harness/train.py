@@ -317,8 +317,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     held = np.zeros((n, len(low)), dtype=np.float32)  # each worker's current decision ...
     left = np.zeros(n, dtype=int)  # ... the env steps it is still held for (0: decide now) ...
     start_obs, ret, disc = np.zeros((n, obs_dim), dtype=np.float32), np.zeros(n), np.ones(n)  # ... its transition
-    try:
-        with stopping.deferred():  # a SIGTERM waits for the next iteration (see harness.stopping)
+    with stopping.deferred():  # a SIGTERM waits for the next iteration or, after the last, the final save
+        try:
             while step < tc.total_steps:
                 stopping.checkpoint()  # a SIGTERM that arrived during the last iteration stops here
                 if collector.vec is None:
@@ -382,16 +382,14 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                     if step < tc.total_steps:
                         collector.cut()  # what a resume from this checkpoint does first
                         left[:] = 0
-    finally:
-        with stopping.deferred():  # a SIGTERM after the last step waits for the pool to close ...
+        finally:
             collector.close()
-    with stopping.deferred():  # ... and for the final checkpoint and policy to be written
         if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
             _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
                         best, tc.keep_checkpoints)
         save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                                  "wall_s": time.perf_counter() - t_start})
-    stopping.checkpoint()  # then it stops the command (143), with nothing half written
+    stopping.checkpoint()  # a SIGTERM that arrived during the final save stops the command here (143)
     return run
 
 
