@@ -73,10 +73,17 @@ def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return m, ev
 
 
+def _policy_step(run: Path, name: str, fallback: int) -> int:
+    """The env step a run's ``<name>.pt`` was saved at, from its sidecar (what ``make study-eval``
+    compares), or ``fallback`` (from evals.csv) for runs without one, such as the CI examples."""
+    side = Path(run) / f"{name}.json"
+    return int(json.loads(side.read_text())["step"]) if side.exists() else fallback
+
+
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation
     curve, the best and final validation, and the run's Table I evaluation of its final (``table1-policy``) and
-    selected (``table1-best_policy``, or the final one where they are the same step) policy. Missing
+    selected (``table1-best_policy``, or the final one where both were saved at the same step) policy. Missing
     evaluations are NaN, so a study still running or the CI examples summarise too."""
     rows = []
     for name, path in train_runs(study).items():
@@ -84,8 +91,10 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
         curve = " / ".join(f"{100 * s:.0f}" for s in ev.success_rate) if len(ev) else ""
         row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": curve}
         if len(ev):
-            best = ev.loc[ev.success_rate.idxmax()]
-            row.update(best_step=int(best.step), best_pct=100 * best.success_rate, final_step=int(ev.step.iloc[-1]),
+            best_step = _policy_step(path, "best_policy", int(ev.step[ev.success_rate.idxmax()]))
+            final_step = _policy_step(path, "policy", int(ev.step.iloc[-1]))
+            at = ev.set_index("step").success_rate
+            row.update(best_step=best_step, best_pct=100 * at.get(best_step, np.nan), final_step=final_step,
                        final_pct=100 * ev.success_rate.iloc[-1])
         for which, sub in (("final", "table1-policy"), ("selected", "table1-best_policy")):
             t = path / sub / "table.csv"

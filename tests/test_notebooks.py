@@ -1,6 +1,7 @@
 """The analysis notebooks: committed executed on the real results (a reader sees the figures without
 running anything), and each executes headless on the small example runs and draws its figures."""
 
+import json
 from pathlib import Path
 
 import nbformat
@@ -46,25 +47,29 @@ def test_notebook_executes_and_plots_on_the_examples(path, monkeypatch, tmp_path
 
 def test_study_summary_reads_each_run_and_averages_per_method(tmp_path, monkeypatch):
     """A study of two ours runs: curves, the selected policy's Table I (its own, or the final one's
-    where both are the same step) and one mean row per method."""
+    where both are the same step: by the policies' sidecars, else by evals.csv) and one mean row per method."""
     from analysis import runs
 
     monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
     monkeypatch.setattr(runs, "RESULTS_DIR", tmp_path)
     head = "step,success_rate\n"
     table = "method,success_pct,collision_pct,timeout_pct,mean_speed_mps,converged_pct\nours,{},{},0,8.5,100\n"
-    for name, curve, final, selected in (("ours-s0", "5000,0.2\n10000,0.6\n", 50, 70),
+    for name, curve, final, selected in (("ours-s0", "5000,0.6\n10000,0.2\n", 50, 70),
                                          ("ours-s1", "5000,0.1\n10000,0.4\n", 30, None)):
         run = tmp_path / "st" / name
         (run / "table1-policy").mkdir(parents=True)
         (run / "metrics.csv").write_text("step,success,collision,timeout,off_road\n1,False,False,False,False\n")
         (run / "evals.csv").write_text(head + curve)
         (run / "table1-policy" / "table.csv").write_text(table.format(final, 100 - final))
-        if selected is not None:  # ours-s1 has none: its best validation (40 % at 10k) is its final one
+        if selected is not None:  # ours-s0 selected its 5k checkpoint (sidecars say so)
             (run / "table1-best_policy").mkdir()
             (run / "table1-best_policy" / "table.csv").write_text(table.format(selected, 100 - selected))
+            for side, step in (("policy", 10000), ("best_policy", 5000)):
+                (run / f"{side}.json").write_text(json.dumps({"step": step}))
+        # ours-s1 has no sidecars and no selected table: its best validation (40 % at 10k) is its final one
     df = runs.study_summary("st").set_index("run")
-    assert df.loc["ours-s0", "validation_pct"] == "20 / 60"
+    assert df.loc["ours-s0", "validation_pct"] == "60 / 20"
+    assert (df.loc["ours-s0", "best_step"], df.loc["ours-s0", "best_pct"]) == (5000, 60)
     assert df.loc["ours-s1", "table1_selected_success_pct"] == 30  # best = final step: the final table
     assert df.loc["ours-s0", "table1_selected_success_pct"] == 70
     assert df.loc["ours mean", "table1_final_success_pct"] == 40
