@@ -354,6 +354,9 @@ class MPCConfig:
                                       "ego, so Q_x's position term toward a goal up to 275 m away does not dwarf "
                                       "the learned reference (with the real goal the ego holds ~8.8 m/s whatever "
                                       "v_ref says); 0 = the real goal (paper). Hard/Soft-MPC track the real goal [m]")
+    speed_cap_mps: float = F(0.0, "upper speed bound of every MPC's plan, below the car's own limit; 0 = the "
+                                  "ego's v_max (the paper). The car can still exceed it only by the model's "
+                                  "mismatch [m/s]")
     q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
     q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
@@ -372,6 +375,11 @@ class MPCConfig:
         "fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
 
+    @property
+    def v_max_mps(self) -> float:
+        """The plans' speed bound: ``speed_cap_mps``, or the ego's v_max without one [m/s]."""
+        return self.speed_cap_mps or self.ego.v_max_mps
+
     def __post_init__(self) -> None:
         if self.solver == "authors":  # its weights are part of what the preset is
             _check(self.q_u == (1.0, 1.0) and self.q_du == (0.1, 0.1), "mpc.q_u",
@@ -380,8 +388,10 @@ class MPCConfig:
         _check(2 <= self.horizon <= 200, "mpc.horizon", "must be in [2, 200]", self.horizon)
         _check(self.dt_s > 0, "mpc.dt_s", "must be positive", self.dt_s)
         _check(self.goal_lookahead_m >= 0, "mpc.goal_lookahead_m", "must be >= 0", self.goal_lookahead_m)
-        _check(0 < self.goal_speed_mps <= self.ego.v_max_mps, "mpc.goal_speed_mps", "must be in (0, ego.v_max_mps]",
-               self.goal_speed_mps)
+        _check(self.speed_cap_mps == 0 or self.ego.v_min_mps < self.speed_cap_mps <= self.ego.v_max_mps,
+               "mpc.speed_cap_mps", "must be 0 (none) or in (ego.v_min_mps, ego.v_max_mps]", self.speed_cap_mps)
+        _check(0 < self.goal_speed_mps <= self.v_max_mps, "mpc.goal_speed_mps",
+               "must be in (0, ego.v_max_mps or mpc.speed_cap_mps]", self.goal_speed_mps)
         for name in ("q_x", "q_u", "q_du"):
             _check(all(q >= 0 for q in getattr(self, name)), f"mpc.{name}", "weights must be >= 0",
                    getattr(self, name))

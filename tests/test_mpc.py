@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from latent_mpc.config import EgoConfig, MPCConfig
+from latent_mpc.config import ConfigError, EgoConfig, MPCConfig
 from latent_mpc.control import HardMPC, MPCInputError, PlanFollower, ReferenceMPC, SoftMPC, decode_z
 from latent_mpc.control.probe import closed_loop, safety_loop, z_sequence
 from latent_mpc.sim.geometry import boxes_overlap
@@ -119,6 +119,24 @@ def test_authors_preset_integrates_with_rk4():
 def test_speed_above_the_bound_stays_feasible(fast):
     sol = fast.solve(np.array([0.0, 0.0, 0.0, 10.4]), np.zeros(2), GOAL, Z0)
     assert sol.success and sol.inputs_clipped
+
+
+@pytest.mark.parametrize("cls", [ReferenceMPC, HardMPC])
+def test_speed_cap_bounds_every_plan_below_the_cars_limit(cls):
+    """mpc.speed_cap_mps: toward a goal 275 m ahead the plan runs past 8 m/s without a cap, and stays at
+    <= 7 m/s with one, for single (fast) and multiple (paper) shooting; a cap past the car's limit, or a
+    goal speed above the cap, is refused."""
+    goal, x0 = np.array([275.0, 0.0, 0.0, 7.0]), np.array([0.0, 0.0, 0.0, 5.0])
+    z = np.array([20.0, 0.0, 0.0, 10.0, 1.0, 0.0, 0.0, 1.0])  # ours: a reference 20 m ahead at 10 m/s
+    for solver in ("fast", "paper"):
+        plans = [cls(MPCConfig(solver=solver, goal_speed_mps=7.0, speed_cap_mps=cap)).solve(
+            x0, np.zeros(2), goal, z if cls is ReferenceMPC else None) for cap in (0.0, 7.0)]
+        assert all(p.success for p in plans)
+        assert plans[0].x[:, 3].max() > 8.0 and 6.9 < plans[1].x[:, 3].max() <= 7.0 + 1e-6
+    with pytest.raises(ConfigError, match="speed_cap_mps"):
+        MPCConfig(speed_cap_mps=12.0)
+    with pytest.raises(ConfigError, match="goal_speed_mps"):
+        MPCConfig(speed_cap_mps=7.0)  # the goal speed (10 m/s) lies above the plans' bound
 
 
 def test_non_finite_inputs_never_reach_casadi(fast):
