@@ -116,7 +116,7 @@ def main() -> None:
           f"{args.repeats} x {args.updates} updates")
     print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
           f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |")
-    print(f"hand-written / TorchRL = {np.median(b) / np.median(o):.2f}x (target <= 1.5x)")
+    print(f"TorchRL / hand-written = {np.median(o) / np.median(b):.2f}x (issue 10's target: >= 1.5x)")
 
 
 if __name__ == "__main__":
