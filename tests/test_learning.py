@@ -101,7 +101,8 @@ def test_policy_file_checks(vanilla_run, tmp_path):
 
 
 def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goal(tmp_path):
-    narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5), "mpc.goal_speed_mps": 8.0}
+    narrow = {"mpc.ranges.y_ref_m": (-4.0, 4.0), "mpc.ranges.psi_ref_rad": (-0.5, 0.5), "mpc.goal_speed_mps": 8.0,
+              "mpc.speed_cap_mps": 9.0}
     run = train(tiny("ours", **{"train.total_steps": 400, "sac.init_random_steps": 300, "train.checkpoint_every": 200,
                                 **narrow}), tmp_path / "ours")
     import pandas as pd
@@ -117,6 +118,11 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goa
     assert cfg.mpc.ranges.y_ref_m == (-4.0, 4.0) and cfg.mpc.ranges.psi_ref_rad == (-0.5, 0.5)
     assert cfg.mpc.ranges.x_ref_m == Config().mpc.ranges.x_ref_m
     assert cfg.mpc.goal_speed_mps == 8.0 and cfg.mpc.goal_lookahead_m == Config().mpc.goal_lookahead_m
+    assert cfg.mpc.speed_cap_mps == 9.0
+    # set together: a command line capped below the policy's goal speed does not trip the goal's check
+    low_cap = replace_path(replace_path(Config(), "mpc.goal_speed_mps", 7.0), "mpc.speed_cap_mps", 7.0)
+    cfg = policy_config(low_cap, "ours", run / "policy.pt")
+    assert (cfg.mpc.goal_speed_mps, cfg.mpc.speed_cap_mps) == (8.0, 9.0)
     paper_box = gym.spaces.Box(*(np.array(b, dtype=np.float32) for b in Config().mpc.ranges.low_high()))
     with pytest.raises(PolicyError, match="other mpc.ranges"):
         load_policy(run / "policy.pt", "ours", 77, Config(), paper_box)

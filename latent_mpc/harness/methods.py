@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -30,7 +31,7 @@ from latent_mpc.sim import RingRoadEnv
 USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
 POLICY_FORMAT = "latent-mpc-policy/1"
 #: ours' MPC settings a policy file records beside its z box (its references were learned against them)
-POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m")
+POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps")
 
 
 class PolicyError(RuntimeError):
@@ -163,9 +164,10 @@ def _read_policy(path: Path, method: str) -> dict:
 def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
     """The config fields (dotted path -> value) the policy at ``path`` was trained under and must be
     evaluated under: its observation (``env.lidar.rate``) and, for ours, the z box its tanh squashes
-    onto (``mpc.ranges``) and the goal state its MPC tracks beside the learned reference
-    (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``; a file from before they were recorded was
-    trained with their defaults and sets neither).
+    onto (``mpc.ranges``), the goal state its MPC tracks beside the learned reference
+    (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``) and its plans' speed bound
+    (``mpc.speed_cap_mps``); a file from before a field was recorded was trained with its default and
+    does not set it.
     """
     blob = _read_policy(Path(path), method)
     out: dict[str, Any] = {"env.lidar.rate": bool(blob.get("lidar_rate", False))}
@@ -182,11 +184,16 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
 
 
 def policy_config(cfg: Config, method: str, path: str | Path) -> Config:
-    """``cfg`` with :func:`policy_interface` applied. The goal fields belong to ours' MPC only, so
-    Hard/Soft-MPC keep a config of their own."""
+    """``cfg`` with :func:`policy_interface` applied. The MPC fields belong to ours' MPC only, so
+    Hard/Soft-MPC keep a config of their own; they are set together, as the goal speed is checked
+    against the speed cap."""
+    mpc = {}
     for key, value in policy_interface(method, path).items():
-        cfg = replace_path(cfg, key, value)
-    return cfg
+        if key.startswith("mpc."):
+            mpc[key.removeprefix("mpc.")] = value
+        else:
+            cfg = replace_path(cfg, key, value)
+    return replace_path(cfg, "mpc", dataclasses.replace(cfg.mpc, **mpc)) if mpc else cfg
 
 
 def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
