@@ -56,8 +56,8 @@ study: setup
 study-eval: setup
 	@for d in $(STUDY)/*-s*/; do d=$${d%/}; m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
 	  || echo --policy-vanilla); for w in policy best_policy; do [ -f $$d/table1-$$w/table.csv ] || \
-	  { [ $$w = best_policy ] && $(BIN)/python -c "import json, sys; s = [json.load(open(f'$$d/{w}.json'))['step'] \
-	    for w in ('policy', 'best_policy')]; sys.exit(s[0] != s[1])"; } || \
+	  { [ $$w = best_policy ] && $(BIN)/python -c "import sys; from analysis.runs import policy_steps; \
+	    f, b = policy_steps('$$d'); sys.exit(f != b)"; } || \
 	  $(BIN)/python -m latent_mpc compare --methods $$m $$flag $$d/$$w.pt --trials $(TRIALS) --seed 1000 \
 	    --traffic simplified --workers $(WORKERS) --eval.log-steps false --out $$d/table1-$$w $(ARGS) || exit 1; done; done
 

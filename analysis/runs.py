@@ -73,11 +73,15 @@ def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return m, ev
 
 
-def _policy_step(run: Path, name: str, fallback: int) -> int:
-    """The env step a run's ``<name>.pt`` was saved at, from its sidecar (what ``make study-eval``
-    compares), or ``fallback`` (from evals.csv) for runs without one, such as the CI examples."""
-    side = Path(run) / f"{name}.json"
-    return int(json.loads(side.read_text())["step"]) if side.exists() else fallback
+def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
+    """(final, selected) env steps of a run's ``policy.pt`` and ``best_policy.pt``: from their sidecars
+    (``make study-eval`` skips the selected policy where they are equal), else from evals.csv (``ev``
+    when given), the last and the first best validation, for runs without sidecars (the CI examples)."""
+    ev = train_metrics(run)[1] if ev is None else ev
+    fallback = {"policy": int(ev.step.iloc[-1]), "best_policy": int(ev.step[ev.success_rate.idxmax()])}
+    side = {w: Path(run) / f"{w}.json" for w in fallback}
+    return tuple(int(json.loads(side[w].read_text())["step"]) if side[w].exists() else fallback[w]
+                 for w in ("policy", "best_policy"))
 
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
@@ -91,8 +95,7 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
         curve = " / ".join(f"{100 * s:.0f}" for s in ev.success_rate) if len(ev) else ""
         row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": curve}
         if len(ev):
-            best_step = _policy_step(path, "best_policy", int(ev.step[ev.success_rate.idxmax()]))
-            final_step = _policy_step(path, "policy", int(ev.step.iloc[-1]))
+            final_step, best_step = policy_steps(path, ev)
             at = ev.set_index("step").success_rate
             row.update(best_step=best_step, best_pct=100 * at.get(best_step, np.nan), final_step=final_step,
                        final_pct=100 * ev.success_rate.iloc[-1])
