@@ -1,5 +1,7 @@
 """SAC gradient updates/s: the TorchRL path (SACLoss + SoftUpdate + replay buffer, as trained) against
-a hand-written SAC update with the same networks, batch and optimisers, measured in one run.
+a hand-written SAC update with the same networks, batch and optimisers, measured in one run, and against
+the GEMM floor: the matrix products one SAC update cannot avoid, alone (no elementwise op, no optimiser,
+no Python), i.e. the rate no fp32 implementation of the update can beat on this machine.
 
 Run: ``.venv/bin/python benchmarks/sac_updates.py [--updates 300] [--repeats 3] [--threads 2]``.
 """
@@ -89,6 +91,49 @@ class HandSAC:
                     pt.lerp_(pq, self.cfg.tau)
 
 
+def update_gemms(cfg: SACConfig) -> list[tuple[int, int, int]]:
+    """(m, k, n) of every matrix product an SAC update needs at least, for batch b and 2-hidden-layer MLPs.
+
+    A linear layer x (b, i) -> (b, o) costs (b, i, o) forward, (i, b, o) for its weight's gradient and
+    (b, o, i) for its input's gradient. Per update: the target (actor on o', both target critics),
+    the critic step (both critics forward, weight gradients, input gradients past the first layer) and
+    the actor step (actor forward, both critics forward and input gradients to the action, actor
+    weight gradients and input gradients past its first layer); the target critics' soft update and
+    Adam are elementwise.
+    """
+    b, h = cfg.batch_size, cfg.hidden
+    actor = [(OBS, h), (h, h), (h, 2 * ACT)]
+    critic = [(OBS + ACT, h), (h, h), (h, 1)]
+
+    def fwd(net):
+        return [(b, i, o) for i, o in net]
+
+    def wgrad(net):
+        return [(i, b, o) for i, o in net]
+
+    def igrad(net, first=False):
+        return [(b, o, i) for i, o in (net if first else net[1:])]
+
+    target = fwd(actor) + 2 * fwd(critic)
+    critic_step = 2 * (fwd(critic) + wgrad(critic) + igrad(critic))
+    actor_step = fwd(actor) + 2 * (fwd(critic) + igrad(critic, first=True)) + wgrad(actor) + igrad(actor)
+    return target + critic_step + actor_step
+
+
+def gemm_floor(cfg: SACConfig):
+    """A callable running n updates' worth of `update_gemms` on preallocated fp32 tensors."""
+    shapes = update_gemms(cfg)
+    ops = [(torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)) for m, k, n in shapes]
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            for a, b, out in ops:
+                torch.mm(a, b, out=out)
+
+    flops = sum(2 * m * k * n for m, k, n in shapes)
+    return run, flops
+
+
 def rate(fn, n: int) -> float:
     t = time.perf_counter()
     fn(n)
@@ -104,19 +149,26 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = SACConfig()
     agent, hand = torchrl_agent(cfg), HandSAC(cfg)
+    floor, flops = gemm_floor(cfg)
     agent.update(20)
+    floor(20)
     for _ in range(20):
         hand.update()
-    ours, base = [], []
+    ours, base, gemm = [], [], []
     for _ in range(args.repeats):
         ours.append(rate(agent.update, args.updates))
         base.append(rate(lambda n: [hand.update() for _ in range(n)], args.updates))
-    o, b = np.array(ours), np.array(base)
+        gemm.append(rate(floor, args.updates))
+    o, b, g = np.array(ours), np.array(base), np.array(gemm)
     print(f"SAC updates/s (batch {cfg.batch_size}, 2x{cfg.hidden} nets, {args.threads} threads), "
           f"{args.repeats} x {args.updates} updates")
     print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
-          f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |")
+          f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |\n"
+          f"| GEMM floor ({len(update_gemms(cfg))} fp32 products, {flops / 1e6:.0f} MFLOP per update) | "
+          f"{np.median(g):.1f} | {np.percentile(g, 5):.1f} |")
     print(f"TorchRL / hand-written = {np.median(o) / np.median(b):.2f}x (issue 10's target: >= 1.5x)")
+    print(f"GEMM floor / hand-written = {np.median(g) / np.median(b):.2f}x: the most any fp32 update can gain; "
+          f"hand-written runs at {np.median(b) * flops / 1e9:.0f} GFLOP/s, the floor at {np.median(g) * flops / 1e9:.0f}")
 
 
 if __name__ == "__main__":
