@@ -120,9 +120,8 @@ def update_gemms(cfg: SACConfig) -> list[tuple[int, int, int]]:
     return target + critic_step + actor_step
 
 
-def gemm_floor(cfg: SACConfig):
-    """A callable running n updates' worth of `update_gemms` on preallocated fp32 tensors."""
-    shapes = update_gemms(cfg)
+def gemm_floor(shapes: list[tuple[int, int, int]]):
+    """A callable running n updates' worth of the products ``shapes`` on preallocated fp32 tensors."""
     ops = [(torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)) for m, k, n in shapes]
 
     def run(n: int) -> None:
@@ -130,8 +129,7 @@ def gemm_floor(cfg: SACConfig):
             for a, b, out in ops:
                 torch.mm(a, b, out=out)
 
-    flops = sum(2 * m * k * n for m, k, n in shapes)
-    return run, flops
+    return run
 
 
 def rate(fn, n: int) -> float:
@@ -149,7 +147,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = SACConfig()
     agent, hand = torchrl_agent(cfg), HandSAC(cfg)
-    floor, flops = gemm_floor(cfg)
+    shapes = update_gemms(cfg)
+    floor, flops = gemm_floor(shapes), sum(2 * m * k * n for m, k, n in shapes)
     agent.update(20)
     floor(20)
     for _ in range(20):
@@ -164,7 +163,7 @@ def main() -> None:
           f"{args.repeats} x {args.updates} updates")
     print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
           f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |\n"
-          f"| GEMM floor ({len(update_gemms(cfg))} fp32 products, {flops / 1e6:.0f} MFLOP per update) | "
+          f"| GEMM floor ({len(shapes)} fp32 products, {flops / 1e6:.0f} MFLOP per update) | "
           f"{np.median(g):.1f} | {np.percentile(g, 5):.1f} |")
     print(f"TorchRL / hand-written = {np.median(o) / np.median(b):.2f}x (issue 10's target: >= 1.5x)")
     print(f"GEMM floor / hand-written = {np.median(g) / np.median(b):.2f}x: the most any fp32 update can gain; "
