@@ -439,6 +439,9 @@ class SACConfig:
     obs_norm: Literal["fixed", "running"] = F(
         "fixed", "'fixed': every feature mapped from its physical range onto [-1, 1]; 'running' (paper code): z-score "
                  "with running statistics over all data seen")
+    critic_norm: Literal["none", "layer"] = F(
+        "none", "'layer': LayerNorm after each hidden layer of the critics (before the activation), a known "
+                "stabiliser of off-policy critics; the actor is unchanged, so a policy file is too (paper: none)")
     terminal_reasons: str = F("collision,off_road,ego_lost,success",
                               "episode ends that zero the bootstrap (comma list); a time-out bootstraps (see README: "
                               "Learning; the paper: collision only)")

@@ -192,3 +192,25 @@ def test_a_policy_trained_with_range_rates_is_compared_with_them(tmp_path):
     import pandas as pd
 
     assert len(pd.read_csv(out / "episodes.csv")) == 1  # the 150-feature policy ran in a 150-feature env
+
+
+def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone():
+    from dataclasses import replace
+
+    from latent_mpc.learning.sac import SACAgent
+
+    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
+    sac = replace(Config().sac, batch_size=16, critic_norm="layer")
+    agent = SACAgent(5, low, high, sac, seed=0)
+    plain = SACAgent(5, low, high, replace(sac, critic_norm="none"), seed=0)
+    ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
+    assert len(ln) == sac.layers and not any(isinstance(m, torch.nn.LayerNorm) for m in agent.actor.modules())
+    assert agent.state()["policy"]["actor"].keys() == plain.state()["policy"]["actor"].keys()
+    rng = np.random.default_rng(0)
+    agent.store(rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
+                rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    norms = ("module.1.weight", "module.4.weight")  # the two critics' LayerNorm gains (stacked)
+    before = {k: agent.loss.qvalue_network_params.flatten_keys()[k].clone() for k in norms}
+    out = agent.update(3)
+    after = agent.loss.qvalue_network_params.flatten_keys()
+    assert np.isfinite(out["loss_q"]) and all(not torch.equal(before[k], after[k]) for k in norms)

@@ -63,9 +63,12 @@ class ObsNorm(ObservationNorm):
         return (obs - self.loc) / self.scale
 
 
-def _mlp(in_dim: int, out_dim: int, cfg: SACConfig) -> MLP:
+def _mlp(in_dim: int, out_dim: int, cfg: SACConfig, layer_norm: bool = False) -> MLP:
+    """``cfg.layers`` hidden layers of ``cfg.hidden`` LeakyReLU units, with LayerNorm before each activation
+    when ``layer_norm``."""
+    norm = {"norm_class": nn.LayerNorm, "norm_kwargs": {"normalized_shape": cfg.hidden}} if layer_norm else {}
     return MLP(in_features=in_dim, out_features=out_dim, num_cells=[cfg.hidden] * cfg.layers,
-               activation_class=nn.LeakyReLU)
+               activation_class=nn.LeakyReLU, **norm)
 
 
 class SACAgent:
@@ -89,7 +92,7 @@ class SACAgent:
                                         distribution_class=TanhNormal,
                                         distribution_kwargs={"low": a_low, "high": a_high},
                                         return_log_prob=False, default_interaction_type=ExplorationType.RANDOM)
-        q_net = _mlp(obs_dim + act_dim, 1, cfg)
+        q_net = _mlp(obs_dim + act_dim, 1, cfg, layer_norm=cfg.critic_norm == "layer")
         self.qvalue = ValueOperator(q_net, in_keys=["observation", "action"])
         if cfg.obs_norm == "fixed" and obs_range is None:
             obs_range = (np.full(obs_dim, -1.0), np.ones(obs_dim))  # identity until a policy's scales are loaded
