@@ -1,6 +1,7 @@
 """SAC gradient updates/s: the TorchRL path (SACLoss + SoftUpdate + replay buffer, as trained) against
-a hand-written SAC update with the same networks, batch and optimisers, measured in one run, and against
-the GEMM floor: the matrix products one SAC update cannot avoid, alone (no elementwise op, no optimiser,
+a hand-written SAC update with the same networks, batch and optimisers, measured in one run; against the
+leanest eager update of the same maths (what eager PyTorch can do without a compiler); and against the
+GEMM floor: the matrix products one SAC update cannot avoid, alone (no elementwise op, no optimiser,
 no Python), i.e. the rate no fp32 implementation of the update can beat on this machine.
 
 Run: ``.venv/bin/python benchmarks/sac_updates.py [--updates 300] [--repeats 3] [--threads 2]``.
@@ -31,6 +32,22 @@ def torchrl_agent(cfg: SACConfig) -> SACAgent:
     return agent
 
 
+def replay(n: int = 5000) -> list[torch.Tensor]:
+    """Preloaded (obs, action, reward, next obs, done) the hand-written updates sample from."""
+    return [torch.randn(n, OBS), torch.rand(n, ACT) * 2 - 1, torch.randn(n, 1), torch.randn(n, OBS),
+            (torch.rand(n, 1) < 0.02).float()]
+
+
+def tanh_gaussian(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A reparameterised tanh-Gaussian sample and its log-probability from the actor's (mu, log std)."""
+    mu, log_std = out.chunk(2, -1)
+    std = log_std.clamp(-5, 2).exp()
+    u = mu + std * torch.randn_like(mu)
+    a = torch.tanh(u)
+    logp = (-0.5 * ((u - mu) / std) ** 2 - std.log() - 0.9189385).sum(-1, keepdim=True)
+    return a, logp - torch.log(1 - a.pow(2) + 1e-6).sum(-1, keepdim=True)
+
+
 class HandSAC:
     """Minimal SAC update (twin Q, tanh-Gaussian, auto alpha) on preloaded tensors."""
 
@@ -49,18 +66,10 @@ class HandSAC:
         self.oq = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=cfg.lr)
         self.oal = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
         self.cfg = cfg
-        n = 5000
-        self.data = [torch.randn(n, OBS), torch.rand(n, ACT) * 2 - 1, torch.randn(n, 1), torch.randn(n, OBS),
-                     (torch.rand(n, 1) < 0.02).float()]
+        self.data = replay()
 
     def sample_action(self, o):
-        mu, log_std = self.actor(o).chunk(2, -1)
-        std = log_std.clamp(-5, 2).exp()
-        u = mu + std * torch.randn_like(mu)
-        a = torch.tanh(u)
-        logp = (-0.5 * ((u - mu) / std) ** 2 - std.log() - 0.9189385).sum(-1, keepdim=True)
-        logp = logp - torch.log(1 - a.pow(2) + 1e-6).sum(-1, keepdim=True)
-        return a, logp
+        return tanh_gaussian(self.actor(o))
 
     def update(self):
         idx = torch.randint(0, self.data[0].shape[0], (self.cfg.batch_size,))
@@ -89,6 +98,60 @@ class HandSAC:
             for t, q in ((self.t1, self.q1), (self.t2, self.q2)):
                 for pt, pq in zip(t.parameters(), q.parameters()):
                     pt.lerp_(pq, self.cfg.tau)
+
+
+class LeanSAC:
+    """HandSAC's maths with eager PyTorch's overhead cut: both critics (and both targets) as one stacked
+    network evaluated by batched products, one backward for the three losses (the actor's critics
+    detached), one fused Adam over every parameter, a foreach soft update."""
+
+    def __init__(self, cfg: SACConfig):
+        h = cfg.hidden
+        self.cfg = cfg
+        self.actor = [p for i, o in ((OBS, h), (h, h), (h, 2 * ACT)) for p in self._layer(i, o, ())]
+        self.q = [p for i, o in ((OBS + ACT, h), (h, h), (h, 1)) for p in self._layer(i, o, (2,))]
+        self.tq = [p.detach().clone() for p in self.q]
+        self.log_alpha = torch.zeros(1, requires_grad=True)
+        self.opt = torch.optim.Adam([*self.actor, *self.q, self.log_alpha], lr=cfg.lr, fused=True)
+        self.data = replay()
+
+    @staticmethod
+    def _layer(i: int, o: int, stack: tuple[int, ...]) -> list[torch.Tensor]:
+        k = i ** -0.5  # nn.Linear's initialisation range
+        w = (torch.rand(*stack, i, o) * 2 - 1) * k
+        b = (torch.rand(*stack, *((1,) if stack else ()), o) * 2 - 1) * k
+        return [w.requires_grad_(), b.requires_grad_()]
+
+    def pi(self, o: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        w0, b0, w1, b1, w2, b2 = self.actor
+        x = nn.functional.leaky_relu(torch.addmm(b0, o, w0))
+        x = nn.functional.leaky_relu(torch.addmm(b1, x, w1))
+        return tanh_gaussian(torch.addmm(b2, x, w2))
+
+    @staticmethod
+    def qs(p: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        """Both critics' values (2, b, 1) of the inputs x (b, i)."""
+        w0, b0, w1, b1, w2, b2 = p
+        x = nn.functional.leaky_relu(torch.baddbmm(b0, x.expand(2, *x.shape), w0))
+        x = nn.functional.leaky_relu(torch.baddbmm(b1, x, w1))
+        return torch.baddbmm(b2, x, w2)
+
+    def update(self):
+        idx = torch.randint(0, self.data[0].shape[0], (self.cfg.batch_size,))
+        o, a, r, o2, d = (x[idx] for x in self.data)
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            a2, lp2 = self.pi(o2)
+            y = r + self.cfg.gamma * (1 - d) * (self.qs(self.tq, torch.cat([o2, a2], -1)).amin(0) - alpha * lp2)
+        lq = ((self.qs(self.q, torch.cat([o, a], -1)) - y) ** 2).mean((1, 2)).sum()
+        an, lp = self.pi(o)
+        la = (alpha * lp - self.qs([p.detach() for p in self.q], torch.cat([o, an], -1)).amin(0)).mean()
+        lal = -(self.log_alpha * (lp.detach() - ACT)).mean()
+        self.opt.zero_grad()
+        (lq + la + lal).backward()
+        self.opt.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self.tq, [p.detach() for p in self.q], self.cfg.tau)
 
 
 def update_gemms(cfg: SACConfig) -> list[tuple[int, int, int]]:
@@ -146,26 +209,32 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = SACConfig()
-    agent, hand = torchrl_agent(cfg), HandSAC(cfg)
+    agent, hand, lean = torchrl_agent(cfg), HandSAC(cfg), LeanSAC(cfg)
     shapes = update_gemms(cfg)
     floor, flops = gemm_floor(shapes), sum(2 * m * k * n for m, k, n in shapes)
     agent.update(20)
     floor(20)
     for _ in range(20):
         hand.update()
-    ours, base, gemm = [], [], []
+        lean.update()
+    ours, base, leanest, gemm = [], [], [], []
     for _ in range(args.repeats):
         ours.append(rate(agent.update, args.updates))
         base.append(rate(lambda n: [hand.update() for _ in range(n)], args.updates))
+        leanest.append(rate(lambda n: [lean.update() for _ in range(n)], args.updates))
         gemm.append(rate(floor, args.updates))
-    o, b, g = np.array(ours), np.array(base), np.array(gemm)
+    o, b, le, g = np.array(ours), np.array(base), np.array(leanest), np.array(gemm)
     print(f"SAC updates/s (batch {cfg.batch_size}, 2x{cfg.hidden} nets, {args.threads} threads), "
           f"{args.repeats} x {args.updates} updates")
     print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
           f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |\n"
+          f"| leanest eager (batched critics, one backward, one fused Adam) | {np.median(le):.1f} | "
+          f"{np.percentile(le, 5):.1f} |\n"
           f"| GEMM floor ({len(shapes)} fp32 products, {flops / 1e6:.0f} MFLOP per update) | "
           f"{np.median(g):.1f} | {np.percentile(g, 5):.1f} |")
     print(f"TorchRL / hand-written = {np.median(o) / np.median(b):.2f}x (issue 10's target: >= 1.5x)")
+    print(f"leanest eager / hand-written = {np.median(le) / np.median(b):.2f}x: what eager PyTorch reaches "
+          f"without a compiler")
     print(f"GEMM floor / hand-written = {np.median(g) / np.median(b):.2f}x: the most any fp32 update can gain; "
           f"hand-written runs at {np.median(b) * flops / 1e9:.0f} GFLOP/s, the floor at {np.median(g) * flops / 1e9:.0f}")
 
