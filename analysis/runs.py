@@ -9,6 +9,7 @@ else the real results committed under ``analysis/results/`` (``RESULTS``; what a
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -114,6 +115,18 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     means = df.drop(columns=["best_step", "final_step"], errors="ignore").groupby("method").mean(numeric_only=True)
     means = means.reset_index().assign(run=lambda m: m.method + " mean")
     return pd.concat([df, means], ignore_index=True)
+
+
+def stable_curve_odds(p: float, episodes: int, evaluations: int, tol_pts: float = 10.0) -> float:
+    """Probability that a policy of constant success rate ``p`` shows its last of ``evaluations``
+    validations (``episodes`` each, independent binomials) within ``tol_pts`` points of the best one:
+    sum over x of P(last = x) * P(one validation <= x + tol)^(evaluations - 1). The chance that a curve with
+    no trend at all passes the learning issue's "last within 10 points of best" test."""
+    k = np.arange(episodes + 1)
+    pmf = np.array([math.comb(episodes, int(i)) for i in k]) * p ** k * (1 - p) ** (episodes - k)
+    cdf = np.cumsum(pmf)
+    within = np.minimum(k + int(np.floor(tol_pts / 100 * episodes + 1e-9)), episodes)
+    return float(np.sum(pmf * cdf[within] ** (evaluations - 1)))
 
 
 def table(run: Path) -> pd.DataFrame:

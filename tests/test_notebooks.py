@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 from nbclient import NotebookClient
 
@@ -74,3 +75,15 @@ def test_study_summary_reads_each_run_and_averages_per_method(tmp_path, monkeypa
     assert df.loc["ours-s0", "table1_selected_success_pct"] == 70
     assert df.loc["ours mean", "table1_final_success_pct"] == 40
     assert df.loc["ours mean", "table1_selected_success_pct"] == 50
+
+
+def test_stable_curve_odds_is_exact_against_sampling():
+    from analysis import runs
+
+    rng = np.random.default_rng(0)
+    x = rng.binomial(20, 0.85, size=(400_000, 7))
+    sampled = (x[:, -1] >= x.max(axis=1) - 2).mean()  # 10 points of 20 episodes = 2 successes
+    assert abs(runs.stable_curve_odds(0.85, 20, 7) - sampled) < 0.004
+    assert runs.stable_curve_odds(0.85, 20, 1) == pytest.approx(1.0)
+    assert runs.stable_curve_odds(1.0, 20, 7) == pytest.approx(1.0)
+    assert runs.stable_curve_odds(0.85, 100, 7) > runs.stable_curve_odds(0.85, 20, 7)
