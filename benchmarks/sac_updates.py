@@ -38,6 +38,12 @@ def replay(n: int = 5000) -> list[torch.Tensor]:
             (torch.rand(n, 1) < 0.02).float()]
 
 
+def minibatch(data: list[torch.Tensor], batch_size: int) -> list[torch.Tensor]:
+    """A uniformly sampled minibatch (obs, action, reward, next obs, done) of ``replay()``'s tensors."""
+    idx = torch.randint(0, data[0].shape[0], (batch_size,))
+    return [x[idx] for x in data]
+
+
 def tanh_gaussian(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """A reparameterised tanh-Gaussian sample and its log-probability from the actor's (mu, log std)."""
     mu, log_std = out.chunk(2, -1)
@@ -72,8 +78,7 @@ class HandSAC:
         return tanh_gaussian(self.actor(o))
 
     def update(self):
-        idx = torch.randint(0, self.data[0].shape[0], (self.cfg.batch_size,))
-        o, a, r, o2, d = (x[idx] for x in self.data)
+        o, a, r, o2, d = minibatch(self.data, self.cfg.batch_size)
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             a2, lp2 = self.sample_action(o2)
@@ -137,8 +142,7 @@ class LeanSAC:
         return torch.baddbmm(b2, x, w2)
 
     def update(self):
-        idx = torch.randint(0, self.data[0].shape[0], (self.cfg.batch_size,))
-        o, a, r, o2, d = (x[idx] for x in self.data)
+        o, a, r, o2, d = minibatch(self.data, self.cfg.batch_size)
         alpha = self.log_alpha.exp().detach()
         with torch.no_grad():
             a2, lp2 = self.pi(o2)
@@ -151,7 +155,7 @@ class LeanSAC:
         (lq + la + lal).backward()
         self.opt.step()
         with torch.no_grad():
-            torch._foreach_lerp_(self.tq, [p.detach() for p in self.q], self.cfg.tau)
+            torch._foreach_lerp_(self.tq, self.q, self.cfg.tau)
 
 
 def update_gemms(cfg: SACConfig) -> list[tuple[int, int, int]]:
