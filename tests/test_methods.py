@@ -17,6 +17,8 @@ def test_nan_z_falls_back_and_the_episode_continues(make_env):
     for _ in range(5):
         obs, *_ , info = env.step(z)
     assert info["mpc_log"]["mpc_success"] and not info["mpc_log"]["fallback"]
+    q_x = MPCConfig().q_x  # the logged weights are Q_ref = z_Q * Q_x
+    assert [info["mpc_log"][f"q_{n}_ref"] for n in ("x", "y", "psi", "v")] == pytest.approx(z[4:] * q_x)
     obs, r, term, trunc, info = env.step(np.full(8, np.nan))
     assert info["mpc_log"]["nonfinite_action"] and info["mpc_log"]["control_source"] == "shifted"
     assert np.all(np.isfinite(obs)) and not term
@@ -81,7 +83,7 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     assert len(ep) == 8 and set(ep.seed) == {5, 6}
     steps = pd.read_parquet(out / "steps.parquet")
     ours = steps[steps.method == "ours"]
-    assert ours.x_ref.notna().sum() > 0 and "plan_X" in steps.columns
+    assert ours.x_ref.notna().sum() > 0 and ours.q_y_ref.notna().sum() > 0 and "plan_X" in steps.columns
     # each trial starts identically for every method
     first = steps[steps.t == 0].groupby("method")[["X", "Y"]].first()
     assert np.allclose(first.to_numpy(), first.to_numpy()[0])

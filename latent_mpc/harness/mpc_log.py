@@ -9,6 +9,8 @@ from latent_mpc.control import MPCSolution
 from latent_mpc.sim.geometry import to_global
 from latent_mpc.sim.network import Road
 
+Q_NAMES = ("x", "y", "psi", "v")  # the state entries Q_ref weighs, in order
+
 
 def goal_state(info: dict, cfg: MPCConfig, lookahead_m: float = 0.0) -> np.ndarray:
     """x_g: the goal point on the road centre, aligned with the road, at ``mpc.goal_speed_mps``;
@@ -20,11 +22,12 @@ def goal_state(info: dict, cfg: MPCConfig, lookahead_m: float = 0.0) -> np.ndarr
 
 
 def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
-    """Per-step columns: solve time/success/status, fallback, x_ref and the plan in the global frame."""
+    """Per-step columns: solve time/success/status, fallback, x_ref with its weights Q_ref and the plan in
+    the global frame."""
     out = {"solve_time_s": np.nan, "mpc_success": False, "mpc_status": "not solved", "mpc_iterations": 0,
            "fallback": source in ("shifted", "stop"), "control_source": source, "nonfinite_action": nonfinite,
            "x_ref": np.nan, "y_ref": np.nan, "psi_ref": np.nan, "v_ref": np.nan, "X_ref": np.nan, "Y_ref": np.nan,
-           "plan_X": [], "plan_Y": []}
+           **{f"q_{n}_ref": np.nan for n in Q_NAMES}, "plan_X": [], "plan_Y": []}
     if sol is None:
         return out
     out.update(solve_time_s=sol.solve_time_s, mpc_success=sol.success, mpc_status=sol.status,
@@ -33,7 +36,8 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
     if sol.x_ref is not None:
         X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
         out.update(x_ref=sol.x_ref[0], y_ref=sol.x_ref[1], psi_ref=sol.x_ref[2], v_ref=sol.x_ref[3],
-                   X_ref=float(X[0]), Y_ref=float(Y[0]))
+                   X_ref=float(X[0]), Y_ref=float(Y[0]),
+                   **{f"q_{n}_ref": float(q) for n, q in zip(Q_NAMES, sol.q_ref)})
     if sol.success:
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
