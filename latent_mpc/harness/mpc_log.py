@@ -9,7 +9,7 @@ from latent_mpc.control import MPCSolution
 from latent_mpc.sim.geometry import to_global
 from latent_mpc.sim.network import Road
 
-Q_NAMES = ("x", "y", "psi", "v")  # the state entries Q_ref weighs, in order
+STATE_NAMES = ("x", "y", "psi", "v")  # the frenet state entries x_ref sets and Q_ref weighs, in order
 
 
 def goal_state(info: dict, cfg: MPCConfig, lookahead_m: float = 0.0) -> np.ndarray:
@@ -26,8 +26,8 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
     the global frame."""
     out = {"solve_time_s": np.nan, "mpc_success": False, "mpc_status": "not solved", "mpc_iterations": 0,
            "fallback": source in ("shifted", "stop"), "control_source": source, "nonfinite_action": nonfinite,
-           "x_ref": np.nan, "y_ref": np.nan, "psi_ref": np.nan, "v_ref": np.nan, "X_ref": np.nan, "Y_ref": np.nan,
-           **{f"q_{n}_ref": np.nan for n in Q_NAMES}, "plan_X": [], "plan_Y": []}
+           **{f"{n}_ref": np.nan for n in STATE_NAMES}, "X_ref": np.nan, "Y_ref": np.nan,
+           **{f"q_{n}_ref": np.nan for n in STATE_NAMES}, "plan_X": [], "plan_Y": []}
     if sol is None:
         return out
     out.update(solve_time_s=sol.solve_time_s, mpc_success=sol.success, mpc_status=sol.status,
@@ -35,9 +35,8 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
     line = road.centerline
     if sol.x_ref is not None:
         X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
-        out.update(x_ref=sol.x_ref[0], y_ref=sol.x_ref[1], psi_ref=sol.x_ref[2], v_ref=sol.x_ref[3],
-                   X_ref=float(X[0]), Y_ref=float(Y[0]),
-                   **{f"q_{n}_ref": float(q) for n, q in zip(Q_NAMES, sol.q_ref)})
+        out.update({f"{n}_ref": r for n, r in zip(STATE_NAMES, sol.x_ref)}, X_ref=float(X[0]), Y_ref=float(Y[0]),
+                   **{f"q_{n}_ref": float(q) for n, q in zip(STATE_NAMES, sol.q_ref)})
     if sol.success:
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
