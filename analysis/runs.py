@@ -26,7 +26,7 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: shipped ours on all of Table I's trials with the per-step columns its references need.
 RESULTS = {"train": "train-recipe", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-recipe",
            "transfer": "transfer-recipe", "references": "table1-ours-steps"}
-SHIPPED_TRAIN_RUN = "ours-s0"
+SHIPPED_TRAIN_RUN = "ours-s2"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv", "references": "steps.parquet"}
 

@@ -305,7 +305,8 @@ SOLVERS = typing.get_args(Solver)
 class DecisionRanges:
     """Lower/upper bounds of the decision vector z (Table II)."""
 
-    x_ref_m: tuple[float, float] = F((-40.0, 20.0), "x_ref, an offset added to the current x (Table II) [m]")
+    x_ref_m: tuple[float, float] = F((0.0, 20.0), "x_ref, an offset added to the current x (Table II: -40, 20, "
+                                                  "whose lower two thirds all mean 'stop here') [m]")
     y_ref_m: tuple[float, float] = F((-3.5, 3.5), "y_ref, lateral reference: the outer lane centres of the ring "
                                                   "(Table II: -15, 15, mostly off our 10.5 m road) [m]")
     psi_ref_rad: tuple[float, float] = F((-0.2, 0.2), "psi_ref (Table II: -pi/2, pi/2) [rad]")
@@ -348,15 +349,15 @@ class MPCConfig:
     horizon: int = F(50, "prediction steps N [-]")
     dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
     ego: EgoConfig = field(default_factory=EgoConfig)
-    goal_speed_mps: float = F(10.0, "speed of the goal state x_g every MPC tracks (the paper: the speed limit, "
-                                    "10 m/s; the authors' code: 8) [m/s]")
+    goal_speed_mps: float = F(8.5, "speed of the goal state x_g every MPC tracks (the paper: the speed limit, "
+                                   "10 m/s; the authors' code: 8); the plans' cap below [m/s]")
     goal_lookahead_m: float = F(5.0, "ours' reference MPC only: its goal state lies at most this far ahead of the "
                                       "ego, so Q_x's position term toward a goal up to 275 m away does not dwarf "
                                       "the learned reference (with the real goal the ego holds ~8.8 m/s whatever "
                                       "v_ref says); 0 = the real goal (paper). Hard/Soft-MPC track the real goal [m]")
-    speed_cap_mps: float = F(0.0, "upper speed bound of every MPC's plan, below the car's own limit; 0 = the "
-                                  "ego's v_max (the paper). The car can still exceed it only by the model's "
-                                  "mismatch [m/s]")
+    speed_cap_mps: float = F(8.5, "upper speed bound of every MPC's plan, below the car's own limit (10 m/s); "
+                                  "0 = the ego's v_max (the paper). The car can still exceed it only by the "
+                                  "model's mismatch [m/s]")
     q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
     q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")

@@ -123,6 +123,13 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goa
     low_cap = replace_path(replace_path(Config(), "mpc.goal_speed_mps", 7.0), "mpc.speed_cap_mps", 7.0)
     cfg = policy_config(low_cap, "ours", run / "policy.pt")
     assert (cfg.mpc.goal_speed_mps, cfg.mpc.speed_cap_mps) == (8.0, 9.0)
+    # a file from before the goal speed and the cap were recorded was trained at 10 m/s without a cap,
+    # not under today's defaults (8.5 / 8.5)
+    old = {k: v for k, v in blob.items() if k not in ("goal_speed_mps", "speed_cap_mps")}
+    torch.save(old, tmp_path / "old.pt")
+    cfg = policy_config(Config(), "ours", tmp_path / "old.pt")
+    assert (cfg.mpc.goal_speed_mps, cfg.mpc.speed_cap_mps) == (10.0, 0.0) != (Config().mpc.goal_speed_mps,
+                                                                             Config().mpc.speed_cap_mps)
     paper_box = gym.spaces.Box(*(np.array(b, dtype=np.float32) for b in Config().mpc.ranges.low_high()))
     with pytest.raises(PolicyError, match="other mpc.ranges"):
         load_policy(run / "policy.pt", "ours", 77, Config(), paper_box)

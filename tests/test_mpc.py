@@ -10,17 +10,18 @@ from latent_mpc.sim.geometry import boxes_overlap
 from latent_mpc.sim.vehicle import bicycle_step
 
 GOAL = np.array([275.0, 0.0, 0.0, 10.0])
+PAPER_SPEEDS = {"goal_speed_mps": 10.0, "speed_cap_mps": 0.0}  # the paper's, which GOAL and the stored numbers assume
 Z0 = np.array([10.0, 0.0, 0.0, 8.0, 0.0, 0.0, 0.0, 0.0])  # zero Q_ref: the goal-only problem
 
 
 @pytest.fixture(scope="module")
 def fast():
-    return ReferenceMPC(MPCConfig(solver="fast"))
+    return ReferenceMPC(MPCConfig(solver="fast", **PAPER_SPEEDS))
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return ReferenceMPC(MPCConfig(solver="paper"))
+    return ReferenceMPC(MPCConfig(solver="paper", **PAPER_SPEEDS))
 
 
 def test_dynamics_match_the_simulator(fast):
@@ -136,7 +137,7 @@ def test_speed_cap_bounds_every_plan_below_the_cars_limit(cls):
     with pytest.raises(ConfigError, match="speed_cap_mps"):
         MPCConfig(speed_cap_mps=12.0)
     with pytest.raises(ConfigError, match="goal_speed_mps"):
-        MPCConfig(speed_cap_mps=7.0)  # the goal speed (10 m/s) lies above the plans' bound
+        MPCConfig(speed_cap_mps=7.0)  # the default goal speed (8.5 m/s) lies above the plans' bound
 
 
 def test_non_finite_inputs_never_reach_casadi(fast):

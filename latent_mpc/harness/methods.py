@@ -32,6 +32,9 @@ USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc":
 POLICY_FORMAT = "latent-mpc-policy/1"
 #: ours' MPC settings a policy file records beside its z box (its references were learned against them)
 POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps")
+#: what a policy file that does not record a field was trained under: the defaults before they changed
+#: (goal speed 10 m/s, no plan cap); goal_lookahead_m's default has not changed since files record it
+UNRECORDED_MPC_FIELDS = {"goal_speed_mps": 10.0, "speed_cap_mps": 0.0}
 
 
 class PolicyError(RuntimeError):
@@ -166,8 +169,8 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
     evaluated under: its observation (``env.lidar.rate``) and, for ours, the z box its tanh squashes
     onto (``mpc.ranges``), the goal state its MPC tracks beside the learned reference
     (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``) and its plans' speed bound
-    (``mpc.speed_cap_mps``); a file from before a field was recorded was trained with its default and
-    does not set it.
+    (``mpc.speed_cap_mps``); a file from before a field was recorded was trained with that field's
+    default of the time (:data:`UNRECORDED_MPC_FIELDS`, or today's where it has not changed).
     """
     blob = _read_policy(Path(path), method)
     out: dict[str, Any] = {"env.lidar.rate": bool(blob.get("lidar_rate", False))}
@@ -179,7 +182,8 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
                               "range")
         out["mpc.ranges"] = DecisionRanges(x_ref_m=pairs[0], y_ref_m=pairs[1], psi_ref_rad=pairs[2],
                                            v_ref_mps=pairs[3], q_ref=pairs[4])
-        out.update({f"mpc.{key}": blob[key] for key in POLICY_MPC_FIELDS if key in blob})
+        recorded = {**UNRECORDED_MPC_FIELDS, **{key: blob[key] for key in POLICY_MPC_FIELDS if key in blob}}
+        out.update({f"mpc.{key}": value for key, value in recorded.items()})
     return out
 
 
