@@ -74,6 +74,7 @@ transfer: setup
 benchmark: setup
 	$(BIN)/python benchmarks/env_steps.py
 	$(BIN)/python benchmarks/mpc_solvers.py
+	$(BIN)/python benchmarks/cold_starts.py
 	$(BIN)/python benchmarks/sac_updates.py
 	$(BIN)/python benchmarks/collection.py
 

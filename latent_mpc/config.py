@@ -349,15 +349,15 @@ class MPCConfig:
     horizon: int = F(50, "prediction steps N [-]")
     dt_s: float = F(0.1, "step length d_t; in a full Config it equals env.step_s [s]")
     ego: EgoConfig = field(default_factory=EgoConfig)
-    goal_speed_mps: float = F(8.5, "speed of the goal state x_g every MPC tracks (the paper: the speed limit, "
-                                   "10 m/s; the authors' code: 8); the plans' cap below [m/s]")
+    goal_speed_mps: float = F(10.0, "speed of the goal state x_g every MPC tracks (the paper: the speed limit, "
+                                    "10 m/s; the authors' code: 8); ours' is clipped to its plan cap [m/s]")
     goal_lookahead_m: float = F(5.0, "ours' reference MPC only: its goal state lies at most this far ahead of the "
                                       "ego, so Q_x's position term toward a goal up to 275 m away does not dwarf "
                                       "the learned reference (with the real goal the ego holds ~8.8 m/s whatever "
                                       "v_ref says); 0 = the real goal (paper). Hard/Soft-MPC track the real goal [m]")
-    speed_cap_mps: float = F(8.5, "upper speed bound of every MPC's plan, below the car's own limit (10 m/s); "
-                                  "0 = the ego's v_max (the paper). The car can still exceed it only by the "
-                                  "model's mismatch [m/s]")
+    speed_cap_mps: float = F(8.5, "ours' reference MPC only: upper speed bound of its plans, below the car's "
+                                  "own limit (10 m/s), and of its goal state's speed; 0 = the ego's v_max (the "
+                                  "paper). Hard/Soft-MPC plan up to the car's limit (capped, they time out) [m/s]")
     q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
     q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
@@ -378,7 +378,7 @@ class MPCConfig:
 
     @property
     def v_max_mps(self) -> float:
-        """The plans' speed bound: ``speed_cap_mps``, or the ego's v_max without one [m/s]."""
+        """Ours' plans' speed bound: ``speed_cap_mps``, or the ego's v_max without one [m/s]."""
         return self.speed_cap_mps or self.ego.v_max_mps
 
     def __post_init__(self) -> None:
@@ -391,8 +391,8 @@ class MPCConfig:
         _check(self.goal_lookahead_m >= 0, "mpc.goal_lookahead_m", "must be >= 0", self.goal_lookahead_m)
         _check(self.speed_cap_mps == 0 or self.ego.v_min_mps < self.speed_cap_mps <= self.ego.v_max_mps,
                "mpc.speed_cap_mps", "must be 0 (none) or in (ego.v_min_mps, ego.v_max_mps]", self.speed_cap_mps)
-        _check(0 < self.goal_speed_mps <= self.v_max_mps, "mpc.goal_speed_mps",
-               "must be in (0, ego.v_max_mps or mpc.speed_cap_mps]", self.goal_speed_mps)
+        _check(0 < self.goal_speed_mps <= self.ego.v_max_mps, "mpc.goal_speed_mps", "must be in (0, ego.v_max_mps]",
+               self.goal_speed_mps)
         for name in ("q_x", "q_u", "q_du"):
             _check(all(q >= 0 for q in getattr(self, name)), f"mpc.{name}", "weights must be >= 0",
                    getattr(self, name))

@@ -119,12 +119,12 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goa
     assert cfg.mpc.ranges.x_ref_m == Config().mpc.ranges.x_ref_m
     assert cfg.mpc.goal_speed_mps == 8.0 and cfg.mpc.goal_lookahead_m == Config().mpc.goal_lookahead_m
     assert cfg.mpc.speed_cap_mps == 9.0
-    # set together: a command line capped below the policy's goal speed does not trip the goal's check
+    # the policy's goal speed and cap replace the command line's, both together
     low_cap = replace_path(replace_path(Config(), "mpc.goal_speed_mps", 7.0), "mpc.speed_cap_mps", 7.0)
     cfg = policy_config(low_cap, "ours", run / "policy.pt")
     assert (cfg.mpc.goal_speed_mps, cfg.mpc.speed_cap_mps) == (8.0, 9.0)
     # a file from before the goal speed and the cap were recorded was trained at 10 m/s without a cap,
-    # not under today's defaults (8.5 / 8.5)
+    # not under today's default cap (8.5 m/s)
     old = {k: v for k, v in blob.items() if k not in ("goal_speed_mps", "speed_cap_mps")}
     torch.save(old, tmp_path / "old.pt")
     cfg = policy_config(Config(), "ours", tmp_path / "old.pt")

@@ -122,22 +122,25 @@ def test_speed_above_the_bound_stays_feasible(fast):
     assert sol.success and sol.inputs_clipped
 
 
-@pytest.mark.parametrize("cls", [ReferenceMPC, HardMPC])
-def test_speed_cap_bounds_every_plan_below_the_cars_limit(cls):
-    """mpc.speed_cap_mps: toward a goal 275 m ahead the plan runs past 8 m/s without a cap, and stays at
-    <= 7 m/s with one, for single (fast) and multiple (paper) shooting; a cap past the car's limit, or a
-    goal speed above the cap, is refused."""
+def test_speed_cap_bounds_ours_plans_below_the_cars_limit_and_not_hard_mpcs():
+    """mpc.speed_cap_mps: toward a goal 275 m ahead ours' plan runs past 8 m/s without a cap, and stays at
+    <= 7 m/s with one, for single (fast) and multiple (paper) shooting; Hard-MPC's plan ignores the cap
+    (it is part of ours' recipe); a cap past the car's limit is refused."""
     goal, x0 = np.array([275.0, 0.0, 0.0, 7.0]), np.array([0.0, 0.0, 0.0, 5.0])
     z = np.array([20.0, 0.0, 0.0, 10.0, 1.0, 0.0, 0.0, 1.0])  # ours: a reference 20 m ahead at 10 m/s
     for solver in ("fast", "paper"):
-        plans = [cls(MPCConfig(solver=solver, goal_speed_mps=7.0, speed_cap_mps=cap)).solve(
-            x0, np.zeros(2), goal, z if cls is ReferenceMPC else None) for cap in (0.0, 7.0)]
+        plans = [ReferenceMPC(MPCConfig(solver=solver, speed_cap_mps=cap)).solve(x0, np.zeros(2), goal, z)
+                 for cap in (0.0, 7.0)]
         assert all(p.success for p in plans)
         assert plans[0].x[:, 3].max() > 8.0 and 6.9 < plans[1].x[:, 3].max() <= 7.0 + 1e-6
+        hard = [HardMPC(MPCConfig(solver=solver, speed_cap_mps=cap)).solve(x0, np.zeros(2), np.r_[goal[:3], 10.0],
+                                                                            None) for cap in (0.0, 7.0)]
+        assert all(p.success for p in hard) and hard[1].x[:, 3].max() > 8.0
+        assert np.allclose(hard[0].x, hard[1].x)
     with pytest.raises(ConfigError, match="speed_cap_mps"):
         MPCConfig(speed_cap_mps=12.0)
     with pytest.raises(ConfigError, match="goal_speed_mps"):
-        MPCConfig(speed_cap_mps=7.0)  # the default goal speed (8.5 m/s) lies above the plans' bound
+        MPCConfig(goal_speed_mps=12.0)
 
 
 def test_non_finite_inputs_never_reach_casadi(fast):

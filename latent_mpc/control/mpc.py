@@ -113,6 +113,7 @@ class _Planner:
         self.half_width_m = road_half_width_m
         self.M = cfg.safety.max_obstacles if self.variant != "reference" else 0
         self.C = cfg.safety.ego_circles
+        self.v_max_mps = cfg.v_max_mps if self.variant == "reference" else cfg.ego.v_max_mps  # the cap is ours' only
         self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
         self._build()
 
@@ -139,7 +140,7 @@ class _Planner:
         y_max = self.half_width_m - e.width_m / 2 - cfg.safety.boundary_margin_m
         hard_y = self.variant == "hard"
         x_lb = [-inf, -y_max if hard_y else -inf, -inf, e.v_min_mps]
-        x_ub = [inf, y_max if hard_y else inf, inf, cfg.v_max_mps]
+        x_ub = [inf, y_max if hard_y else inf, inf, self.v_max_mps]
         u_lb, u_ub = [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad]
         w, lbw, ubw, g, lbg, ubg = [], [], [], [], [], []
         self._ix, self._iu = [], []  # index of each block inside w
@@ -169,7 +170,7 @@ class _Planner:
                 add_rows([X[k + 1] - x_next], [0.0] * NX, [0.0] * NX)
             else:
                 X.append(x_next)
-                add_rows([x_next[3]], [e.v_min_mps], [cfg.v_max_mps])
+                add_rows([x_next[3]], [e.v_min_mps], [self.v_max_mps])
                 if hard_y:
                     add_rows([x_next[1]], [-y_max], [y_max])
             add_rows(*self._safety(x_next, k + 1, p_obs, S[k] if n_soft else None, y_max))
@@ -213,7 +214,7 @@ class _Planner:
         x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
         xn = F(x, u)  # the model step with the speed kept in its bounds, so a roll-out is feasible
         self._F_clip = ca.Function("F_clip", [x, u], [ca.vertcat(xn[:3], ca.fmin(ca.fmax(xn[3], e.v_min_mps),
-                                                                                 cfg.v_max_mps))])
+                                                                                 self.v_max_mps))])
         self._roll = {False: F.mapaccum("roll", N), True: self._F_clip.mapaccum("roll_clip", N)}
 
     def _safety(self, xk, k: int, p_obs, sk, y_max: float):
@@ -330,7 +331,7 @@ class _Planner:
         x_goal = self._check("x_goal", x_goal, NX)
         v_meas = x0[3]
         x0 = x0.copy()
-        x0[3] = min(max(x0[3], e.v_min_mps), self.cfg.v_max_mps)  # a measured speed past the bounds stays feasible
+        x0[3] = min(max(x0[3], e.v_min_mps), self.v_max_mps)  # a measured speed past the bounds stays feasible
         clipped = clipped or x0[3] != v_meas
         u_prev = np.clip(u_prev, [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad])
         shift = np.array([x0[0], 0.0, 0.0, 0.0])

@@ -41,7 +41,7 @@ class LatentMPCEnv(gym.Wrapper):
     def step(self, z):
         base = self.env.unwrapped
         info0 = self._info
-        x_goal = goal_state(info0, self.mpc_cfg, self.mpc_cfg.goal_lookahead_m)
+        x_goal = goal_state(info0, self.mpc_cfg, reference=True)
         nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
         try:
             sol = None if nonfinite else self.mpc.solve(info0["ego_frenet"], self._u_prev, x_goal, z)

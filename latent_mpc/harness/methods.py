@@ -32,9 +32,9 @@ USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc":
 POLICY_FORMAT = "latent-mpc-policy/1"
 #: ours' MPC settings a policy file records beside its z box (its references were learned against them)
 POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps")
-#: what a policy file that does not record a field was trained under: the defaults before they changed
-#: (goal speed 10 m/s, no plan cap); goal_lookahead_m's default has not changed since files record it
-UNRECORDED_MPC_FIELDS = {"goal_speed_mps": 10.0, "speed_cap_mps": 0.0}
+#: what a policy file that does not record a field was trained under where that field's default has changed
+#: since: no plan cap (goal_speed_mps and goal_lookahead_m have their defaults of the time)
+UNRECORDED_MPC_FIELDS = {"speed_cap_mps": 0.0}
 
 
 class PolicyError(RuntimeError):
@@ -189,8 +189,7 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
 
 def policy_config(cfg: Config, method: str, path: str | Path) -> Config:
     """``cfg`` with :func:`policy_interface` applied. The MPC fields belong to ours' MPC only, so
-    Hard/Soft-MPC keep a config of their own; they are set together, as the goal speed is checked
-    against the speed cap."""
+    Hard/Soft-MPC keep a config of their own; they are set together in one replace."""
     mpc = {}
     for key, value in policy_interface(method, path).items():
         if key.startswith("mpc."):

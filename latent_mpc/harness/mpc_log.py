@@ -12,13 +12,16 @@ from latent_mpc.sim.network import Road
 STATE_NAMES = ("x", "y", "psi", "v")  # the frenet state entries x_ref sets and Q_ref weighs, in order
 
 
-def goal_state(info: dict, cfg: MPCConfig, lookahead_m: float = 0.0) -> np.ndarray:
-    """x_g: the goal point on the road centre, aligned with the road, at ``mpc.goal_speed_mps``;
-    with ``lookahead_m`` > 0 no farther than that ahead of the ego."""
-    x_goal = info["x_goal_m"]
-    if lookahead_m > 0:
-        x_goal = min(x_goal, info["ego_frenet"][0] + lookahead_m)
-    return np.array([x_goal, 0.0, 0.0, cfg.goal_speed_mps])
+def goal_state(info: dict, cfg: MPCConfig, reference: bool = False) -> np.ndarray:
+    """x_g: the goal point on the road centre, aligned with the road, at ``mpc.goal_speed_mps``; for
+    ours' reference MPC (``reference``) no farther than ``mpc.goal_lookahead_m`` (> 0) ahead of the ego
+    and no faster than its plans' cap."""
+    x_goal, speed = info["x_goal_m"], cfg.goal_speed_mps
+    if reference:
+        speed = min(speed, cfg.v_max_mps)
+        if cfg.goal_lookahead_m > 0:
+            x_goal = min(x_goal, info["ego_frenet"][0] + cfg.goal_lookahead_m)
+    return np.array([x_goal, 0.0, 0.0, speed])
 
 
 def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
