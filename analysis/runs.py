@@ -179,10 +179,12 @@ def lane_change_episode(ref: pd.DataFrame) -> int:
 
 
 def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, step_s: float,
-                    before_s: float = 1.0) -> pd.DataFrame:
+                    before_s: float = 1.0, isolated_s: float = 0.0) -> pd.DataFrame:
     """One row per lane change of the ego (its centre crossing a lane boundary) in a
     :func:`references_vs_traffic` table: how far the learned y_ref led the ego toward the new lane
-    ``before_s`` earlier (``lead_m`` > 0: y_ref was already on the new lane's side of the ego)."""
+    ``before_s`` earlier (``lead_m`` > 0: y_ref was already on the new lane's side of the ego). With
+    ``isolated_s`` > 0 only crossings with no other crossing of the episode within that time [s] are
+    kept: an ego weaving along a boundary crosses it back and forth, which is not a lane change."""
     bounds = (np.arange(1, lanes) - lanes / 2) * lane_width_m  # lane boundaries, lateral offsets [m]
     k = int(round(before_s / step_s))
     rows = []
@@ -194,4 +196,8 @@ def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, step_s: 
                     side = np.sign(y[i] - y[i - 1])
                     rows.append({"episode": ep, "t": e.t.iloc[i], "boundary_m": b,
                                  "lead_m": side * (yr[i - k] - y[i - k])})
-    return pd.DataFrame(rows, columns=["episode", "t", "boundary_m", "lead_m"])
+    out = pd.DataFrame(rows, columns=["episode", "t", "boundary_m", "lead_m"]).sort_values(["episode", "t"])
+    if isolated_s > 0 and len(out):
+        gap = out.groupby("episode").t
+        out = out[~((gap.diff() < isolated_s) | (-gap.diff(-1) < isolated_s))]
+    return out.reset_index(drop=True)

@@ -87,3 +87,24 @@ def test_stable_curve_odds_is_exact_against_sampling():
     assert runs.stable_curve_odds(0.85, 20, 1) == pytest.approx(1.0)
     assert runs.stable_curve_odds(1.0, 20, 7) == pytest.approx(1.0)
     assert runs.stable_curve_odds(0.85, 100, 7) > runs.stable_curve_odds(0.85, 20, 7)
+
+
+def test_reference_leads_measures_the_lead_and_drops_weaving_with_isolated_s():
+    """A clean change to the left lane with y_ref 3.5 m ahead of the move, then the ego weaving across the
+    right boundary (three crossings 0.5 s apart, y_ref on the ego): the lead is found on the clean change,
+    and ``isolated_s`` keeps only it."""
+    import pandas as pd
+
+    from analysis import runs
+
+    t = np.arange(0, 20, 0.1)
+    y = np.where(t < 5, 0.0, np.minimum((t - 5) * 1.0, 3.5))  # 0 -> 3.5 m from t = 5 s: crosses +1.75 at 6.75 s
+    y_ref = np.where(t < 4, 0.0, 3.5)  # moved 1 s before the ego starts
+    weave = (t > 12) & (t < 13.6)
+    y = np.where(weave, -1.75 + 0.2 * np.sign(np.sin(2 * np.pi * (t - 12) / 1.0 + 0.1)), np.where(t >= 12, -1.0, y))
+    y_ref = np.where(t >= 12, y, y_ref)
+    ref = pd.DataFrame({"episode": 0, "t": t, "y_ego": y, "y_ref": y_ref})
+    all_ = runs.reference_leads(ref, 3.5, 3, 0.1)
+    clean = runs.reference_leads(ref, 3.5, 3, 0.1, isolated_s=2.0)
+    assert len(all_) >= 4 and len(clean) == 1
+    assert clean.t.iloc[0] == pytest.approx(6.8, abs=0.11) and clean.lead_m.iloc[0] > 1.0
