@@ -117,3 +117,16 @@ def test_noise_and_transfer_commands(policies, tmp_path):
                  "--out", str(tmp_path / "tr")]) == 0
     t = pd.read_csv(tmp_path / "tr" / "table.csv")
     assert set(t.vehicle) == {"trained", "transfer"}
+
+
+def test_goal_state_is_ours_carrot_under_its_cap_and_the_real_goal_for_hard_soft():
+    """Ours' MPC tracks a goal at most goal_lookahead_m ahead at the goal speed clipped to its plan cap;
+    Hard/Soft-MPC track the episode's goal at the paper's goal speed."""
+    from latent_mpc.harness.mpc_log import goal_state
+
+    info = {"x_goal_m": 275.0, "ego_frenet": np.array([100.0, 0.5, 0.0, 7.0])}
+    cfg = MPCConfig()  # goal 10 m/s, ours' cap 8.5 m/s, lookahead 5 m
+    assert goal_state(info, cfg).tolist() == [275.0, 0.0, 0.0, 10.0]
+    assert goal_state(info, cfg, reference=True).tolist() == [105.0, 0.0, 0.0, 8.5]
+    uncapped = MPCConfig(speed_cap_mps=0.0, goal_lookahead_m=0.0)
+    assert goal_state(info, uncapped, reference=True).tolist() == [275.0, 0.0, 0.0, 10.0]
