@@ -2,9 +2,9 @@
 
 A grid of references inside or near the stopping distance: the ego at v0 [m/s] with x_ref 0 / 2 / 5 m
 ahead at v_ref 0.5 m/s, z_Qx in {1, 10, 50}, z_Qv in {1, 50} (z_Qy = z_Qpsi = 1), the goal 5 m ahead at
-the default goal speed, as ours' environment poses it. Each problem is solved once by a fresh
-controller (so only the cold start exists) with the default preset and with IPOPT on the same posed
-problem; prints converged counts and median iterations and solve times per ego speed. Not a timed test:
+the default goal speed, as ours' environment poses it. Each problem is solved once, right after a
+``reset()`` (so only the cold start exists), with the default preset and with IPOPT on the same posed
+problem (one controller each, built once); prints converged counts and median iterations and solve times per ego speed. Not a timed test:
 the number to read is how many converge (a failed solve is never actuated).
 Run: ``.venv/bin/python benchmarks/cold_starts.py``.
 """
@@ -24,13 +24,14 @@ GRID = list(itertools.product((0.0, 2.0, 5.0), (1.0, 10.0, 50.0), (1.0, 50.0))) 
 
 def main() -> None:
     for name, cfg in (("fast (fatrop)", MPCConfig()), ("fast, IPOPT backend", MPCConfig(backend="ipopt"))):
-        total = 0
+        mpc, total = ReferenceMPC(cfg), 0
+        goal = np.array([5.0, 0.0, 0.0, cfg.goal_speed_mps])
         for v0 in SPEEDS_MPS:
             sols = []
             for x_ref, q_x, q_v in GRID:
+                mpc.reset()
                 z = np.array([x_ref, 0.0, 0.0, 0.5, q_x, 1.0, 1.0, q_v])
-                goal = np.array([5.0, 0.0, 0.0, cfg.goal_speed_mps])
-                sols.append(ReferenceMPC(cfg).solve(np.array([0.0, 0.0, 0.0, v0]), np.zeros(2), goal, z))
+                sols.append(mpc.solve(np.array([0.0, 0.0, 0.0, v0]), np.zeros(2), goal, z))
             ok = sum(s.success for s in sols)
             total += ok
             print(f"{name:22s} v0 {v0:4.1f} m/s: {ok:2d}/{len(sols)} converged, median "
