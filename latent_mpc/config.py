@@ -252,6 +252,15 @@ class RewardConfig:
     steer_weight: float = F(1.0, "r_steer = -weight * |delta| each step [1/rad]")
     road_weight: float = F(1.0, "r_road = -weight * |y - y_bound| while the footprint is off the road [1/m]")
     speed_bonus: bool = F(True, "r_speed: add the episode's mean speed on reaching the goal")
+    headway_weight: float = F(0.0, "r_head = -weight * (fraction of the headway envelopes a participant reaches "
+                                   "into) each step; 0 = none, as the paper (see README: Training) [-]")
+    headway_s: float = F(1.0, "r_head: the envelope reaches speed x this ahead of the ego's body [s]")
+    headway_margin_m: float = F(0.3, "r_head: the envelope's clearance around the ego's body on every side [m]")
+
+    def __post_init__(self) -> None:
+        _check(self.headway_weight >= 0, "reward.headway_weight", "must be >= 0", self.headway_weight)
+        _check(self.headway_s >= 0 and self.headway_margin_m >= 0, "reward.headway_s",
+               "headway_s and headway_margin_m must be >= 0", (self.headway_s, self.headway_margin_m))
 
 
 @section("sumo")

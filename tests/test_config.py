@@ -5,8 +5,8 @@ import dataclasses
 import pytest
 
 from latent_mpc.cli import build_parser, main
-from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RoadConfig, SACConfig,
-                               TrafficConfig, replace_path)
+from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RewardConfig, RoadConfig,
+                               SACConfig, TrafficConfig, replace_path)
 
 
 @pytest.mark.parametrize("make, field", [
@@ -17,6 +17,7 @@ from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCCon
     (lambda: EgoConfig(wheelbase_m=9.0), "ego.wheelbase_m"),
     (lambda: MPCConfig(solver="acados"), "mpc.solver"),
     (lambda: EnvConfig(step_s=0.0), "step_s"),
+    (lambda: RewardConfig(headway_weight=-1.0), "reward.headway_weight"),
 ])
 def test_invalid_values_name_the_field(make, field):
     with pytest.raises(ConfigError, match=f"^{field}:"):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from latent_mpc.config import EnvConfig, EpisodeConfig, RoadConfig, TrafficConfig
+from latent_mpc.config import EnvConfig, EpisodeConfig, RewardConfig, RoadConfig, TrafficConfig
 from latent_mpc.sim import ENV_ID, ORACLE_COLUMNS, REWARD_TERMS, SumoError
 from latent_mpc.sim.controllers import KeepLane
 
@@ -96,6 +96,32 @@ def test_collision_is_detected_by_own_box_overlap(make_env):
     assert info["collided_with"] == ["p0"]
     assert info["reward_terms"]["coll"] == -100.0
     assert "sumo_collisions" in info  # SUMO's own report is recorded next to ours
+
+
+def test_headway_term_grows_as_the_ego_closes_on_a_car(make_env):
+    """r_head is 0 by default; with a weight it falls from 0 to -weight as the gap ahead closes."""
+    traffic = TrafficConfig(count=1, spawn_min_ahead_m=20, spawn_max_ahead_m=40, speed_scale=0.1)
+    runs = {}
+    for weight in (0.0, 2.0):
+        env = make_env(EnvConfig(road=RoadConfig(lanes=1), traffic=traffic,
+                                 reward=RewardConfig(headway_weight=weight)))
+        ctl = KeepLane(env.road, env.cfg.ego, env.cfg.lidar)
+        obs, info = env.reset(seed=0)
+        heads = []
+        for _ in range(200):
+            obs, r, term, trunc, info = env.step(np.array([4.5, ctl(obs, info)[1]]))
+            heads.append(info["reward_terms"]["head"])
+            assert r == pytest.approx(sum(info["reward_terms"].values()))
+            if term:
+                break
+        assert info["reason"] == "collision"
+        runs[weight] = np.array(heads)
+        env.close()  # one libsumo simulation per process
+    assert np.all(runs[0.0] == 0.0)
+    head = runs[2.0][:-1]  # up to the step before the crash
+    assert head[0] == 0.0 and head[-1] == -2.0  # clear at the start, the full envelope just before the crash
+    assert np.all(np.diff(head) <= 0) and len(set(head)) >= 4  # graded, never easing while the gap closes
+    assert len(runs[2.0]) == len(runs[0.0])  # the reward does not change the drive
 
 
 def test_off_road_timeout_and_success(make_env):

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from latent_mpc.sim.geometry import (Polyline, box_corners, boxes_overlap, footprint_lateral_extent, project,
-                                     to_frenet, to_global, unwrap, wrap_angle)
+from latent_mpc.sim.geometry import (Polyline, box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
+                                     project, to_frenet, to_global, unwrap, wrap_angle)
 
 
 def ring(radius=80.0, n=120):
@@ -82,6 +82,22 @@ def test_box_corners_and_overlap():
     ])
     assert boxes_overlap(ego, others).tolist() == [True, False, False, True, False]
     assert boxes_overlap(ego, np.zeros((0, 5))).shape == (0,)
+
+
+def test_headway_intrusion_grades_the_gap_ahead():
+    ego = np.array([0, 0, 0, 4, 2])  # front bumper at x = 2 m; at 8 m/s a 1 s headway reaches 8 m past it
+    ahead = lambda x, y=0.0: headway_intrusion(ego, 8.0, np.array([[x, y, 0, 4, 2]]), 1.0, 0.3)  # rear at x - 2
+    assert ahead(4.2) == 1.0  # 0.2 m gap: inside the first (2 m) envelope and its margin
+    assert ahead(7.0) == 0.75  # 3 m gap: the 4 m envelope and beyond
+    assert ahead(12.0) == 0.25  # 8 m gap: only the full 8 m (+ 0.3) envelope
+    assert ahead(12.5) == 0.0  # 8.5 m gap: clear
+    assert ahead(-4.5) == 0.0  # behind the ego (0.5 m gap > margin): the envelope only grows forward
+    assert ahead(7.0, 2.4) == 0.0 and ahead(7.0, 2.2) == 0.75  # a car in the next lane: 0.4 / 0.2 m lateral gap
+    assert headway_intrusion(ego, 0.0, np.array([[4.5, 0, 0, 4, 2]]), 1.0, 0.3) == 0.0  # standing: margin only
+    assert headway_intrusion(ego, 8.0, np.zeros((0, 5)), 1.0, 0.3) == 0.0
+    # the deepest box counts, whichever order the boxes come in
+    two = np.array([[12.0, 0, 0, 4, 2], [7.0, 0, 0, 4, 2]])
+    assert headway_intrusion(ego, 8.0, two, 1.0, 0.3) == headway_intrusion(ego, 8.0, two[::-1], 1.0, 0.3) == 0.75
 
 
 def test_footprint_extent():

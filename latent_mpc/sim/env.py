@@ -11,8 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from latent_mpc.config import REASONS, EnvConfig, participant_types
-from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, to_frenet, to_frenet_point,
-                                     to_global)
+from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
+                                     to_frenet, to_frenet_point, to_global)
 from latent_mpc.sim.lidar import Lidar, range_rate
 from latent_mpc.sim.network import load_road, preflight, ring_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
@@ -22,7 +22,7 @@ from latent_mpc.sim.vehicle import bicycle_step, effective_control
 ENV_ID = "latent_mpc/RingRoad-v0"
 #: Columns of ``info['oracle']``: centerline-frame pose, global centre pose, speed, size, lane.
 ORACLE_COLUMNS = ("x", "y", "psi", "X", "Y", "yaw", "speed", "length", "width", "lane")
-REWARD_TERMS = ("forward", "speed", "coll", "road", "steer", "time")
+REWARD_TERMS = ("forward", "speed", "coll", "road", "steer", "time", "head")
 
 
 class RingRoadEnv(gym.Env):
@@ -42,7 +42,9 @@ class RingRoadEnv(gym.Env):
 
     ## Rewards (Table IV; terms in ``info['reward_terms']``)
     forward progress x~_{t-1} - x~_t, mean speed on reaching the goal, -100 on collision,
-    -|y - y_bound| of the footprint while it is off the road, -|delta|, -100 on time-out.
+    -|y - y_bound| of the footprint while it is off the road, -|delta|, -100 on time-out; with
+    ``reward.headway_weight`` > 0 also -weight x how deep a participant reaches into the ego's headway
+    envelope (:func:`~latent_mpc.sim.geometry.headway_intrusion`; not in the paper).
 
     ## Starting state
     Ego at a random point of the ring on a lane centre (random lane unless ``episode.start_lane``),
@@ -94,6 +96,7 @@ class RingRoadEnv(gym.Env):
             np.r_[[-np.inf] * 4, np.zeros(n), rates_low].astype(np.float32),
             np.r_[[np.inf] * 4, np.full(n, cfg.lidar.range_m), rates_high].astype(np.float32))
         self._prev_lidar: np.ndarray | None = None  # the previous scan, for the range rates
+        self._ego_box, self._boxes = np.zeros(5), np.zeros((0, 5))  # the last observation's boxes (headway term)
         self.state = np.zeros(4)  # ego (X, Y, yaw, V) of the box centre [m, m, rad, m/s]
         self.frenet = np.zeros(4)  # ego (x, y, psi, v) in the centerline frame
         self.x_goal_m = 0.0
@@ -183,6 +186,10 @@ class RingRoadEnv(gym.Env):
         terms["forward"] = x_tilde_prev - obs[0]
         terms["steer"] = -self.cfg.reward.steer_weight * abs(u[1])
         terms["road"] = -self.cfg.reward.road_weight * info["offroad_excess_m"]
+        rc = self.cfg.reward
+        if rc.headway_weight:
+            terms["head"] = -rc.headway_weight * headway_intrusion(self._ego_box, self.state[3], self._boxes,
+                                                                   rc.headway_s, rc.headway_margin_m)
         reason = info["reason"]
         if reason == "collision":
             terms["coll"] = self.cfg.reward.collision
@@ -216,6 +223,7 @@ class RingRoadEnv(gym.Env):
         boxes = np.column_stack([poses[:, :3], sizes]) if len(present) else np.zeros((0, 5))
         corners = box_corners(boxes)
         ego_box = np.array([X, Y, yaw, cfg.ego.length_m, cfg.ego.width_m])
+        self._ego_box, self._boxes = ego_box, boxes  # the headway term's inputs
         hits = boxes_overlap(ego_box, boxes, corners)
         collision = bool(hits.any())
         excess = max(abs(y) + footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)

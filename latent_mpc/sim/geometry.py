@@ -212,6 +212,30 @@ def boxes_overlap(box: np.ndarray, others: np.ndarray, others_corners: np.ndarra
     return out
 
 
+def headway_intrusion(ego_box: np.ndarray, speed_mps: float, others: np.ndarray, headway_s: float,
+                      margin_m: float, levels: int = 4) -> float:
+    """How deep other boxes reach into the ego's headway envelope, in [0, 1].
+
+    Envelope k (k = 1..levels) is the ego box grown by ``margin_m`` on every side and stretched forward
+    by ``speed_mps * headway_s * k / levels``; the envelopes nest, so the result is the fraction of
+    them that some other box overlaps: 0 with at least ``headway_s`` of headway (plus the margin) to
+    everything ahead, 1 when a box is within the margin of the ego's body.
+    """
+    others = np.atleast_2d(others)
+    if len(others) == 0:
+        return 0.0
+    corners = box_corners(others)
+    cx, cy, yaw, length, width = ego_box
+    c, s = np.cos(yaw), np.sin(yaw)
+    for k in range(1, levels + 1):
+        ahead = speed_mps * headway_s * k / levels  # [m]
+        env_box = np.array([cx + c * ahead / 2, cy + s * ahead / 2, yaw, length + ahead + 2 * margin_m,
+                            width + 2 * margin_m])
+        if boxes_overlap(env_box, others, corners).any():
+            return (levels - k + 1) / levels
+    return 0.0
+
+
 def footprint_lateral_extent(psi: np.ndarray | float, length_m: float, width_m: float) -> np.ndarray | float:
     """Half of the lateral span of a box at relative heading psi (straight-road approximation) [m]."""
     return 0.5 * length_m * np.abs(np.sin(psi)) + 0.5 * width_m * np.abs(np.cos(psi))
