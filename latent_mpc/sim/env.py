@@ -96,7 +96,6 @@ class RingRoadEnv(gym.Env):
             np.r_[[-np.inf] * 4, np.zeros(n), rates_low].astype(np.float32),
             np.r_[[np.inf] * 4, np.full(n, cfg.lidar.range_m), rates_high].astype(np.float32))
         self._prev_lidar: np.ndarray | None = None  # the previous scan, for the range rates
-        self._ego_box, self._boxes = np.zeros(5), np.zeros((0, 5))  # the last observation's boxes (headway term)
         self.state = np.zeros(4)  # ego (X, Y, yaw, V) of the box centre [m, m, rad, m/s]
         self.frenet = np.zeros(4)  # ego (x, y, psi, v) in the centerline frame
         self.x_goal_m = 0.0
@@ -186,10 +185,8 @@ class RingRoadEnv(gym.Env):
         terms["forward"] = x_tilde_prev - obs[0]
         terms["steer"] = -self.cfg.reward.steer_weight * abs(u[1])
         terms["road"] = -self.cfg.reward.road_weight * info["offroad_excess_m"]
-        rc = self.cfg.reward
-        if rc.headway_weight:
-            terms["head"] = -rc.headway_weight * headway_intrusion(self._ego_box, self.state[3], self._boxes,
-                                                                   rc.headway_s, rc.headway_margin_m)
+        if self.cfg.reward.headway_weight:  # unweighted, the term stays an exact 0.0 (not -0.0)
+            terms["head"] = -self.cfg.reward.headway_weight * info["headway_intrusion"]
         reason = info["reason"]
         if reason == "collision":
             terms["coll"] = self.cfg.reward.collision
@@ -223,12 +220,13 @@ class RingRoadEnv(gym.Env):
         boxes = np.column_stack([poses[:, :3], sizes]) if len(present) else np.zeros((0, 5))
         corners = box_corners(boxes)
         ego_box = np.array([X, Y, yaw, cfg.ego.length_m, cfg.ego.width_m])
-        self._ego_box, self._boxes = ego_box, boxes  # the headway term's inputs
         hits = boxes_overlap(ego_box, boxes, corners)
         collision = bool(hits.any())
         excess = max(abs(y) + footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)
                      - self.road.half_width_m, 0.0)
         x_tilde = self.x_goal_m - x
+        rc = cfg.reward  # the headway term only when it is weighted: it is not free on this hot path
+        headway = headway_intrusion(ego_box, v, boxes, rc.headway_s, rc.headway_margin_m) if rc.headway_weight else 0.0
         lidar = self.lidar.scan(X, Y, yaw, boxes, corners)
         if cfg.lidar.rate:
             rate = range_rate(lidar, self._prev_lidar, cfg.step_s, cfg.lidar.rate_max_mps)
@@ -261,6 +259,7 @@ class RingRoadEnv(gym.Env):
             "collided_with": [self.ids[present[i]] for i in np.flatnonzero(hits)],
             "sumo_collisions": self.sim.ego_collisions(),
             "offroad_excess_m": float(excess),
+            "headway_intrusion": float(headway),
             "control": np.asarray(u, dtype=float).copy(),
             "action_clipped": clipped,
             "lidar": lidar,
