@@ -226,7 +226,8 @@ class RingRoadEnv(gym.Env):
                      - self.road.half_width_m, 0.0)
         x_tilde = self.x_goal_m - x
         rc = cfg.reward  # the headway term only when it is weighted: it is not free on this hot path
-        headway = headway_intrusion(ego_box, v, boxes, rc.headway_s, rc.headway_margin_m) if rc.headway_weight else 0.0
+        headway = (headway_intrusion(ego_box, v, boxes, rc.headway_s, rc.headway_margin_m, others_corners=corners)
+                   if rc.headway_weight else 0.0)
         lidar = self.lidar.scan(X, Y, yaw, boxes, corners)
         if cfg.lidar.rate:
             rate = range_rate(lidar, self._prev_lidar, cfg.step_s, cfg.lidar.rate_max_mps)

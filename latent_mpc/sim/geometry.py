@@ -213,18 +213,19 @@ def boxes_overlap(box: np.ndarray, others: np.ndarray, others_corners: np.ndarra
 
 
 def headway_intrusion(ego_box: np.ndarray, speed_mps: float, others: np.ndarray, headway_s: float,
-                      margin_m: float, levels: int = 4) -> float:
+                      margin_m: float, levels: int = 4, others_corners: np.ndarray | None = None) -> float:
     """How deep other boxes reach into the ego's headway envelope, in [0, 1].
 
     Envelope k (k = 1..levels) is the ego box grown by ``margin_m`` on every side and stretched forward
     by ``speed_mps * headway_s * k / levels``; the envelopes nest, so the result is the fraction of
     them that some other box overlaps: 0 with at least ``headway_s`` of headway (plus the margin) to
-    everything ahead, 1 when a box is within the margin of the ego's body.
+    everything ahead, 1 when a box is within the margin of the ego's body. ``others_corners`` as in
+    :func:`boxes_overlap`.
     """
     others = np.atleast_2d(others)
     if len(others) == 0:
         return 0.0
-    corners = box_corners(others)
+    corners = box_corners(others) if others_corners is None else others_corners
     cx, cy, yaw, length, width = ego_box
     c, s = np.cos(yaw), np.sin(yaw)
     for k in range(1, levels + 1):
