@@ -452,6 +452,10 @@ class SACConfig:
     critic_norm: Literal["none", "layer"] = F(
         "none", "'layer': LayerNorm after each hidden layer of the critics (before the activation), a known "
                 "stabiliser of off-policy critics; the actor is unchanged, so a policy file is too (paper: none)")
+    actor_ema: float = F(0.0, "rate of an exponential moving average of the actor's weights, updated after every "
+                              "gradient step; validations, best_policy and policy.pt hold the average while the "
+                              "online actor keeps collecting (Polyak/weight averaging of the policy); 0 = none, the "
+                              "paper's [-]")
     terminal_reasons: str = F("collision,off_road,ego_lost,success",
                               "episode ends that zero the bootstrap (comma list); a time-out bootstraps (see README: "
                               "Learning; the paper: collision only)")
@@ -472,6 +476,7 @@ class SACConfig:
                self.decision_every)
         _check(self.alpha_init > 0 and self.alpha_min >= 0, "sac.alpha_init", "need alpha_init > 0, alpha_min >= 0",
                (self.alpha_init, self.alpha_min))
+        _check(0 <= self.actor_ema < 1, "sac.actor_ema", "must be in [0, 1)", self.actor_ema)
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
                "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
 

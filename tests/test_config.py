@@ -18,6 +18,7 @@ from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCCon
     (lambda: MPCConfig(solver="acados"), "mpc.solver"),
     (lambda: EnvConfig(step_s=0.0), "step_s"),
     (lambda: RewardConfig(headway_weight=-1.0), "reward.headway_weight"),
+    (lambda: SACConfig(actor_ema=1.0), "sac.actor_ema"),
 ])
 def test_invalid_values_name_the_field(make, field):
     with pytest.raises(ConfigError, match=f"^{field}:"):

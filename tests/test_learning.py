@@ -221,3 +221,41 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
     out = agent.update(3)
     after = agent.loss.qvalue_network_params.flatten_keys()
     assert np.isfinite(out["loss_q"]) and all(not torch.equal(before[k], after[k]) for k in norms)
+
+
+def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns_as_without_it(tmp_path):
+    from dataclasses import replace
+
+    from latent_mpc.harness.methods import save_policy
+    from latent_mpc.learning.sac import SACAgent
+
+    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
+    rate = 0.25
+    sac = replace(Config().sac, batch_size=16, actor_ema=rate)
+    agent, plain = SACAgent(5, low, high, sac, seed=0), SACAgent(5, low, high, replace(sac, actor_ema=0.0), seed=0)
+    rng = np.random.default_rng(0)
+    data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
+            rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    for a in (agent, plain):
+        a.store(*data)
+    expected = [p.clone() for p in agent.policy.parameters()]
+    for _ in range(3):  # one gradient step at a time: the average follows (1 - rate) * avg + rate * actor
+        torch.manual_seed(1)
+        agent.update(1)
+        torch.manual_seed(1)
+        plain.update(1)
+        expected = [(1 - rate) * e + rate * p for e, p in zip(expected, agent.actor.parameters())]
+    for e, p in zip(expected, agent.policy.parameters()):
+        torch.testing.assert_close(p, e)
+    # the learner is the one without the average: same online actor, bit for bit
+    assert all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), plain.actor.parameters()))
+    obs = rng.normal(size=(8, 5))
+    assert not np.allclose(agent.act(obs, True), plain.act(obs, True))  # the deterministic policy is the average
+    # the policy file holds the average, and a resume restores both actors
+    cfg = replace_path(Config(), "sac.actor_ema", rate)
+    path = save_policy(tmp_path / "p.pt", agent, "vanilla-rl", cfg, {})
+    np.testing.assert_allclose(load_policy(path, "vanilla-rl", 5, cfg).act(obs, True), agent.act(obs, True))
+    again = SACAgent(5, low, high, sac, seed=3)
+    again.load_state(agent.state())
+    np.testing.assert_array_equal(again.act(obs, True), agent.act(obs, True))
+    assert all(torch.equal(p, q) for p, q in zip(again.actor.parameters(), agent.actor.parameters()))

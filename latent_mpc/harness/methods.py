@@ -104,13 +104,14 @@ class ObservationNoise(gym.ObservationWrapper):
 
 
 def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dict) -> Path:
-    """policy.pt (actor + normaliser + what it was trained for) and a sidecar JSON with its sha256."""
+    """policy.pt (the agent's policy, i.e. its averaged actor where it keeps one, + normaliser + what it was
+    trained for) and a sidecar JSON with its sha256."""
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
             "decision_every": agent.every, "lidar_rate": cfg.env.lidar.rate,
             **({key: getattr(cfg.mpc, key) for key in POLICY_MPC_FIELDS} if method == "ours" else {}),
-            "actor": agent.actor.state_dict(), "norm": agent.norm.state_dict()}
+            "actor": agent.policy.state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
         torch.save(blob, tmp)
@@ -220,7 +221,8 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
     try:
         sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
                                   action_space=blob.get("action_space", "box"),
-                                  decision_every=blob.get("decision_every", 1))
+                                  decision_every=blob.get("decision_every", 1),
+                                  actor_ema=0.0)  # the file holds the one actor that acts
     except ConfigError as exc:
         raise PolicyError(f"{path} describes an impossible learner: {exc}") from exc
     agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)

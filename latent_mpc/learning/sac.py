@@ -5,10 +5,14 @@ The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``
 'unit'``) or on the box itself (``'box'``, the paper's code); :meth:`SACAgent.act` and
 :meth:`SACAgent.store` always speak the environment's box. Observations are stored raw and
 normalised when used, either by fixed physical ranges or by running statistics. Only the learner
-sees clipped and scaled rewards and the terminal flags of ``sac.terminal_reasons``.
+sees clipped and scaled rewards and the terminal flags of ``sac.terminal_reasons``. With
+``sac.actor_ema`` the agent keeps a moving average of the actor's weights, :attr:`SACAgent.policy`: the
+deterministic policy that is validated and saved, while the online actor explores and learns.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import torch
@@ -92,6 +96,8 @@ class SACAgent:
                                         distribution_class=TanhNormal,
                                         distribution_kwargs={"low": a_low, "high": a_high},
                                         return_log_prob=False, default_interaction_type=ExplorationType.RANDOM)
+        # the averaged actor (a copy: no draw from the RNG, so the learner's run is the same with or without it)
+        self.policy = copy.deepcopy(self.actor).requires_grad_(False) if cfg.actor_ema else self.actor
         q_net = _mlp(obs_dim + act_dim, 1, cfg, layer_norm=cfg.critic_norm == "layer")
         self.qvalue = ValueOperator(q_net, in_keys=["observation", "action"])
         if cfg.obs_norm == "fixed" and obs_range is None:
@@ -115,12 +121,13 @@ class SACAgent:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        """Action(s) for raw observation(s) (..., obs_dim); the mode of the policy when deterministic."""
+        """Action(s) for raw observation(s) (..., obs_dim): the mode of :attr:`policy` when deterministic, a
+        sample of the online actor otherwise."""
         o = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
         td = TensorDict({"observation": self.norm.normalize(o)}, batch_size=o.shape[:-1])
         kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
         with set_exploration_type(kind):
-            a = self.actor(td)["action"]
+            a = (self.policy if deterministic else self.actor)(td)["action"]
         return (self.low + (a + 1) * (self.high - self.low) / 2).numpy() if self.unit else a.numpy()
 
     def _to_actor(self, action: torch.Tensor) -> torch.Tensor:
@@ -164,6 +171,8 @@ class SACAgent:
             for opt in (self.opt_q, self.opt_actor, self.opt_alpha):
                 opt.step()
             self.target_update.step()
+            if self.policy is not self.actor:  # policy <- policy + rate * (actor - policy)
+                torch._foreach_lerp_(list(self.policy.parameters()), list(self.actor.parameters()), self.cfg.actor_ema)
             self.updates += 1
         if steps:
             out = {k: float(losses[src].detach()) for k, src in (("loss_q", "loss_qvalue"), ("loss_actor", "loss_actor"),
@@ -174,7 +183,8 @@ class SACAgent:
 
     def state(self) -> dict[str, dict]:
         """Everything needed to continue learning, one entry per checkpoint file."""
-        return {"policy": {"actor": self.actor.state_dict(), "norm": self.norm.state_dict()},
+        ema = {"ema": self.policy.state_dict()} if self.policy is not self.actor else {}
+        return {"policy": {"actor": self.actor.state_dict(), "norm": self.norm.state_dict(), **ema},
                 "critics": {"loss": self.loss.state_dict(), "updates": self.updates},
                 "optimisers": {"actor": self.opt_actor.state_dict(), "q": self.opt_q.state_dict(),
                                "alpha": self.opt_alpha.state_dict()},
@@ -184,6 +194,8 @@ class SACAgent:
     def load_state(self, state: dict[str, dict]) -> None:
         """Inverse of :meth:`state`."""
         self.actor.load_state_dict(state["policy"]["actor"])
+        if self.policy is not self.actor:
+            self.policy.load_state_dict(state["policy"]["ema"])
         self.norm.load_state_dict(state["policy"]["norm"])
         self.loss.load_state_dict(state["critics"]["loss"])
         self.updates = int(state["critics"]["updates"])
