@@ -259,3 +259,14 @@ def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns
     again.load_state(agent.state())
     np.testing.assert_array_equal(again.act(obs, True), agent.act(obs, True))
     assert all(torch.equal(p, q) for p, q in zip(again.actor.parameters(), agent.actor.parameters()))
+
+
+def test_a_run_with_the_averaged_actor_learns_exactly_the_plain_run_and_ships_the_average(vanilla_run, tmp_path):
+    run = train(tiny(**{"sac.actor_ema": 0.2}), tmp_path / "ema")
+    online = torch.load(run / "online_policy.pt", weights_only=False)["actor"]
+    assert online.keys() == params(vanilla_run).keys()
+    assert all(torch.equal(online[k], params(vanilla_run)[k]) for k in online)  # the same learner, bit for bit
+    assert any(not torch.equal(params(run)[k], online[k]) for k in online)  # policy.pt holds the average
+    cfg = replace_path(Config(), "sac.actor_ema", 0.2)
+    agent = load_policy(run / "online_policy.pt", "vanilla-rl", 77, cfg)
+    assert agent.act(np.zeros(77), True).shape == (2,)
