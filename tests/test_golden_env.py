@@ -2,9 +2,10 @@
 info entry of 300 keep-lane steps in full traffic, hashed byte for byte (a speed-up of the
 environment must not change a single bit).
 
-The bits depend on the machine's floating point as well as on the code: numpy picks its sin, cos,
-hypot ... kernels by CPU (AVX-512, AVX2, ...), and those differ in the last place, which 300 closed-loop
-steps amplify. So the golden file holds one entry per kind of machine, each made from the same code,
+The bits depend on the machine's floating point as well as on the code, most likely through numpy,
+which dispatches its float64 sin, cos, ... kernels by CPU (SVML's on AVX-512, libm's elsewhere) and so
+differs in the last place, which 300 closed-loop steps amplify. So the golden file holds one entry per
+kind of machine, each made from the same code,
 and a run must reproduce one of them exactly. For an intended change of the simulation, regenerate
 (this machine's entry replaces them all): ``LATENT_MPC_REGENERATE_GOLDEN=1 .venv/bin/python -m pytest
 tests/test_golden_env.py``. On a machine whose floating point no entry covers, with the code unchanged
