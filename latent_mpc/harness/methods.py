@@ -103,15 +103,15 @@ class ObservationNoise(gym.ObservationWrapper):
 # ------------------------------------------------------------------------------- policy files
 
 
-def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dict) -> Path:
-    """policy.pt (the agent's policy, i.e. its averaged actor where it keeps one, + normaliser + what it was
-    trained for) and a sidecar JSON with its sha256."""
+def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dict, online: bool = False) -> Path:
+    """policy.pt (the agent's policy, i.e. its averaged actor where it keeps one, or its online actor when
+    ``online``; + normaliser + what it was trained for) and a sidecar JSON with its sha256."""
     blob = {"format": POLICY_FORMAT, "method": method, "obs_dim": agent.obs_dim,
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
             "decision_every": agent.every, "lidar_rate": cfg.env.lidar.rate,
             **({key: getattr(cfg.mpc, key) for key in POLICY_MPC_FIELDS} if method == "ours" else {}),
-            "actor": agent.policy.state_dict(), "norm": agent.norm.state_dict()}
+            "actor": (agent.actor if online else agent.policy).state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
         torch.save(blob, tmp)

@@ -35,7 +35,7 @@ import torch
 from latent_mpc.atomic import replacing
 from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.episodes import rates
-from latent_mpc.harness.methods import USES_ORACLE, load_policy, method_env, save_policy
+from latent_mpc.harness.methods import USES_ORACLE, method_env, save_policy
 from latent_mpc.harness import stopping
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
@@ -391,22 +391,10 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                                  "wall_s": time.perf_counter() - t_start})
         if cfg.sac.actor_ema:
-            export_online(run)
+            save_policy(run / "online_policy.pt", agent, tc.method, cfg,
+                        {"step": step, "seed": tc.seed, "actor": "online"}, online=True)
     stopping.checkpoint()  # a SIGTERM that arrived during the final save stops the command here (143)
     return run
-
-
-def export_online(run: str | Path) -> Path:
-    """``run/online_policy.pt``: the online actor of the run's newest checkpoint, for a run with
-    ``sac.actor_ema`` whose policy files hold the average (the average's ablation against the actor it
-    averages, on the same run)."""
-    run = Path(run)
-    cfg = training_config(stored_config(run))
-    parts, meta = checkpoint.load(checkpoint.latest(run / "checkpoints"))
-    agent = load_policy(run / "policy.pt", cfg.train.method, parts["policy"]["norm"]["loc"].numel(), cfg)
-    agent.actor.load_state_dict(parts["policy"]["actor"])  # the file's sizes and box, the checkpoint's actor
-    return save_policy(run / "online_policy.pt", agent, cfg.train.method, cfg,
-                       {"step": meta["step"], "seed": cfg.train.seed, "actor": "online"})
 
 
 def updates_due(sac, step: int) -> int:

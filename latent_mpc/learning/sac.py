@@ -98,6 +98,8 @@ class SACAgent:
                                         return_log_prob=False, default_interaction_type=ExplorationType.RANDOM)
         # the averaged actor (a copy: no draw from the RNG, so the learner's run is the same with or without it)
         self.policy = copy.deepcopy(self.actor).requires_grad_(False) if cfg.actor_ema else self.actor
+        # (average, online) parameter lists for the in-place update; load_state_dict copies into the same tensors
+        self._averaged = (list(self.policy.parameters()), list(self.actor.parameters())) if cfg.actor_ema else None
         q_net = _mlp(obs_dim + act_dim, 1, cfg, layer_norm=cfg.critic_norm == "layer")
         self.qvalue = ValueOperator(q_net, in_keys=["observation", "action"])
         if cfg.obs_norm == "fixed" and obs_range is None:
@@ -171,8 +173,8 @@ class SACAgent:
             for opt in (self.opt_q, self.opt_actor, self.opt_alpha):
                 opt.step()
             self.target_update.step()
-            if self.policy is not self.actor:  # policy <- policy + rate * (actor - policy)
-                torch._foreach_lerp_(list(self.policy.parameters()), list(self.actor.parameters()), self.cfg.actor_ema)
+            if self._averaged:  # policy <- policy + rate * (actor - policy)
+                torch._foreach_lerp_(*self._averaged, self.cfg.actor_ema)
             self.updates += 1
         if steps:
             out = {k: float(losses[src].detach()) for k, src in (("loss_q", "loss_qvalue"), ("loss_actor", "loss_actor"),
