@@ -428,7 +428,8 @@ class SACConfig:
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
                                  "reward_scale, so entropy and reward keep the authors' proportion) [-]")
-    alpha_min: float = F(0.0, "floor of the tuned temperature; 0 = none [-]")
+    alpha_min: float = F(0.012, "floor of the tuned temperature; the tuning only lowers alpha here, so the default "
+                                "holds it at alpha_init (README: Training, ablation amin012); 0 = none, the paper's [-]")
     batch_size: int = F(256, "minibatch size [-]")
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
@@ -474,8 +475,8 @@ class SACConfig:
         _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
         _check(0 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100], or 0 for the method's",
                self.decision_every)
-        _check(self.alpha_init > 0 and self.alpha_min >= 0, "sac.alpha_init", "need alpha_init > 0, alpha_min >= 0",
-               (self.alpha_init, self.alpha_min))
+        _check(self.alpha_init > 0 and 0 <= self.alpha_min <= self.alpha_init, "sac.alpha_min",
+               "need alpha_init > 0 and 0 <= alpha_min <= alpha_init (0 = no floor)", (self.alpha_init, self.alpha_min))
         _check(0 <= self.actor_ema < 1, "sac.actor_ema", "must be in [0, 1)", self.actor_ema)
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
                "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))

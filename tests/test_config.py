@@ -19,6 +19,7 @@ from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCCon
     (lambda: EnvConfig(step_s=0.0), "step_s"),
     (lambda: RewardConfig(headway_weight=-1.0), "reward.headway_weight"),
     (lambda: SACConfig(actor_ema=1.0), "sac.actor_ema"),
+    (lambda: SACConfig(alpha_init=0.005), "sac.alpha_min"),  # a floor above the start would be a different alpha_init
 ])
 def test_invalid_values_name_the_field(make, field):
     with pytest.raises(ConfigError, match=f"^{field}:"):

@@ -223,6 +223,26 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
     assert np.isfinite(out["loss_q"]) and all(not torch.equal(before[k], after[k]) for k in norms)
 
 
+def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
+    from dataclasses import replace
+
+    from latent_mpc.learning.sac import SACAgent
+
+    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
+    rng = np.random.default_rng(0)
+    data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
+            rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    alphas = {}
+    for floor in (Config().sac.alpha_min, 0.0):
+        agent = SACAgent(5, low, high, replace(Config().sac, batch_size=16, alpha_min=floor), seed=0)
+        agent.store(*data)
+        alphas[floor] = agent.update(20)["alpha"]
+    sac = Config().sac
+    assert sac.alpha_min == sac.alpha_init  # the default floor is the start: alpha stays where the tuning began
+    assert alphas[0.0] < sac.alpha_init  # unfloored, the initial policy's entropy is above target: alpha falls
+    assert alphas[sac.alpha_min] == pytest.approx(sac.alpha_min, rel=1e-6)
+
+
 def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns_as_without_it(tmp_path):
     from dataclasses import replace
 
