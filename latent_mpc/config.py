@@ -428,8 +428,9 @@ class SACConfig:
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
                                  "reward_scale, so entropy and reward keep the authors' proportion) [-]")
-    alpha_min: float = F(0.012, "floor of the tuned temperature; the tuning only lowers alpha here, so the default "
-                                "holds it at alpha_init (README: Training, ablation amin012); 0 = none, the paper's [-]")
+    alpha_min: float = F(-1.0, "floor of the tuned temperature; -1 = the method's: alpha_init for ours (whose tuning only "
+                               "lowers alpha, so it stays there), none for vanilla-rl (README: Training, the floor's "
+                               "ablations); 0 = none, the paper's [-]")
     batch_size: int = F(256, "minibatch size [-]")
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
@@ -475,8 +476,9 @@ class SACConfig:
         _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
         _check(0 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100], or 0 for the method's",
                self.decision_every)
-        _check(self.alpha_init > 0 and 0 <= self.alpha_min <= self.alpha_init, "sac.alpha_min",
-               "need alpha_init > 0 and 0 <= alpha_min <= alpha_init (0 = no floor)", (self.alpha_init, self.alpha_min))
+        _check(self.alpha_init > 0 and (self.alpha_min == -1 or 0 <= self.alpha_min <= self.alpha_init), "sac.alpha_min",
+               "need alpha_init > 0 and alpha_min in [0, alpha_init] (0 = no floor) or -1 (the method's)",
+               (self.alpha_init, self.alpha_min))
         _check(0 <= self.actor_ema < 1, "sac.actor_ema", "must be in [0, 1)", self.actor_ema)
         _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
                "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
@@ -565,7 +567,10 @@ class Config:
 
 def training_config(cfg: Config) -> Config:
     """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
-    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision."""
+    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision, and
+    ``sac.alpha_min`` = -1 to its method's floor (ours ``alpha_init``, vanilla-rl none)."""
+    if cfg.sac.alpha_min < 0:
+        cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if cfg.train.method == "ours" else 0.0)
     if not cfg.sac.decision_every:
         cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
     if not cfg.sac.updates_per_round:

@@ -19,7 +19,8 @@ from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCCon
     (lambda: EnvConfig(step_s=0.0), "step_s"),
     (lambda: RewardConfig(headway_weight=-1.0), "reward.headway_weight"),
     (lambda: SACConfig(actor_ema=1.0), "sac.actor_ema"),
-    (lambda: SACConfig(alpha_init=0.005), "sac.alpha_min"),  # a floor above the start would be a different alpha_init
+    (lambda: SACConfig(alpha_init=0.005, alpha_min=0.01), "sac.alpha_min"),  # a floor above the start
+    (lambda: SACConfig(alpha_min=-0.5), "sac.alpha_min"),
 ])
 def test_invalid_values_name_the_field(make, field):
     with pytest.raises(ConfigError, match=f"^{field}:"):

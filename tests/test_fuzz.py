@@ -6,7 +6,8 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from latent_mpc.config import Config, ConfigError, EnvConfig, EpisodeConfig, MPCConfig, RoadConfig, TrafficConfig
+from latent_mpc.config import (Config, ConfigError, EnvConfig, EpisodeConfig, MPCConfig, RoadConfig, TrafficConfig,
+                               training_config)
 from latent_mpc.control import HardMPC, MPCInputError, ReferenceMPC, SoftMPC
 from latent_mpc.sim.env import REASONS
 
@@ -132,7 +133,7 @@ def policy_file(tmp_path_factory):
     from latent_mpc.learning.sac import SACAgent
 
     cfg = Config()
-    agent = SACAgent(77, np.array([-9.0, -0.75]), np.array([4.5, 0.75]), cfg.sac, seed=0)
+    agent = SACAgent(77, np.array([-9.0, -0.75]), np.array([4.5, 0.75]), training_config(cfg).sac, seed=0)
     path = tmp_path_factory.mktemp("pol") / "vanilla-rl.pt"
     return save_policy(path, agent, "vanilla-rl", cfg, {})
 

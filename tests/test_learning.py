@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from latent_mpc.cli import main
-from latent_mpc.config import Config, replace_path
+from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.methods import PolicyError, load_policy, policy_config
 from latent_mpc.harness.train import train
 from latent_mpc.learning import checkpoint
@@ -207,7 +207,7 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
     from latent_mpc.learning.sac import SACAgent
 
     low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
-    sac = replace(Config().sac, batch_size=16, critic_norm="layer")
+    sac = replace(training_config(Config()).sac, batch_size=16, critic_norm="layer")
     agent = SACAgent(5, low, high, sac, seed=0)
     plain = SACAgent(5, low, high, replace(sac, critic_norm="none"), seed=0)
     ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
@@ -232,15 +232,17 @@ def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
     rng = np.random.default_rng(0)
     data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
             rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    ours, vanilla = (training_config(replace_path(Config(), "train.method", m)).sac for m in ("ours", "vanilla-rl"))
+    assert ours.alpha_min == ours.alpha_init and vanilla.alpha_min == 0  # the methods' defaults, resolved
+    with pytest.raises(ValueError, match="alpha_min"):  # unresolved, a learner refuses to guess the method
+        SACAgent(5, low, high, Config().sac, seed=0)
     alphas = {}
-    for floor in (Config().sac.alpha_min, 0.0):
-        agent = SACAgent(5, low, high, replace(Config().sac, batch_size=16, alpha_min=floor), seed=0)
+    for sac in (ours, vanilla):
+        agent = SACAgent(5, low, high, replace(sac, batch_size=16), seed=0)
         agent.store(*data)
-        alphas[floor] = agent.update(20)["alpha"]
-    sac = Config().sac
-    assert sac.alpha_min == sac.alpha_init  # the default floor is the start: alpha stays where the tuning began
-    assert alphas[0.0] < sac.alpha_init  # unfloored, the initial policy's entropy is above target: alpha falls
-    assert alphas[sac.alpha_min] == pytest.approx(sac.alpha_min, rel=1e-6)
+        alphas[sac.alpha_min] = agent.update(20)["alpha"]
+    assert alphas[0.0] < ours.alpha_init  # unfloored, the initial policy's entropy is above target: alpha falls
+    assert alphas[ours.alpha_min] == pytest.approx(ours.alpha_min, rel=1e-6)  # floored, it stays where it began
 
 
 def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns_as_without_it(tmp_path):
@@ -251,7 +253,7 @@ def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns
 
     low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
     rate = 0.25
-    sac = replace(Config().sac, batch_size=16, actor_ema=rate)
+    sac = replace(training_config(Config()).sac, batch_size=16, actor_ema=rate)
     agent, plain = SACAgent(5, low, high, sac, seed=0), SACAgent(5, low, high, replace(sac, actor_ema=0.0), seed=0)
     rng = np.random.default_rng(0)
     data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),

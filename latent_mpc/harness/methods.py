@@ -222,7 +222,8 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
         sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
                                   action_space=blob.get("action_space", "box"),
                                   decision_every=blob.get("decision_every", 1),
-                                  actor_ema=0.0)  # the file holds the one actor that acts
+                                  actor_ema=0.0,  # the file holds the one actor that acts
+                                  alpha_min=0.0)  # and acting tunes no temperature
     except ConfigError as exc:
         raise PolicyError(f"{path} describes an impossible learner: {exc}") from exc
     agent = SACAgent(obs_dim, np.array(blob["action_low"]), np.array(blob["action_high"]), sac, seed=0)
