@@ -31,6 +31,9 @@ def test_committed_notebook_is_executed_with_its_figures(path):
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.execution_count is not None for c in code), "commit notebooks executed (make notebooks)"
     assert not _errors(nb) and _figures(nb) >= 1
+    blank = [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and "plt.subplots" in c.source
+             and not any("image/png" in o.get("data", {}) for o in c.outputs)]
+    assert not blank, f"cells {blank} draw a figure that is not shown (a backend switched after %matplotlib inline?)"
     assert "example_runs" not in str(nb), "the committed notebook shows the tiny examples, not the real results"
 
 
