@@ -24,8 +24,8 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from. ``steps`` is a
 #: small comparison with per-step logs (Table I's first trials), small enough to commit; ``references`` the
 #: shipped ours on all of Table I's trials with the per-step columns its references need.
-RESULTS = {"train": "train-floor", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-recipe",
-           "transfer": "transfer-recipe", "references": "table1-ours-steps"}
+RESULTS = {"train": "train-floor", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-floor",
+           "transfer": "transfer-floor", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s4"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv", "references": "steps.parquet"}
