@@ -74,6 +74,15 @@ def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return m, ev
 
 
+def plot_validation(ax, study: dict[str, Path], fmt: str = "o-", suffix: str | None = "", **style) -> None:
+    """Each run's validation success [%] against env steps on ``ax``, labelled with its name and ``suffix``
+    (``None``: unlabelled, e.g. grey reference curves); runs without evaluations are skipped."""
+    for name, path in study.items():
+        ev = train_metrics(path)[1]
+        if len(ev):
+            ax.plot(ev.step, 100 * ev.success_rate, fmt, label=None if suffix is None else f"{name}{suffix}", **style)
+
+
 def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
     """(final, selected) env steps of a run's ``policy.pt`` and ``best_policy.pt``: from their sidecars
     (``make study-eval`` skips the selected policy where they are equal), else from evals.csv (``ev``
