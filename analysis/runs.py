@@ -128,33 +128,32 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
 
 def validation_vs_table1(method: str = "ours") -> pd.DataFrame:
     """Every committed ``method`` policy with both a validation and a Table I evaluation, one row each: the
-    recipe studies (``train-*``) and every ``ablations/<study>``, final and selected policies (a selected
-    policy saved at the final step counts once), policy files seen in two studies (by their sidecars'
-    sha256, e.g. ``eval2500`` re-using ``recipe-amd``'s) once. What a 20-episode validation predicts of
-    Table I, the question checkpoint selection rests on."""
+    recipe studies (``train-*``) and every ``ablations/<study>``, final and selected policies of their
+    ``study_summary`` (a selected policy saved at the final step counts once), policy files seen in two studies
+    (by their sidecars' sha256, e.g. ``eval2500`` re-using ``recipe-amd``'s) once. What a 20-episode validation
+    predicts of Table I, the question checkpoint selection rests on."""
     studies = sorted(p.name for p in RESULTS_DIR.glob("train-*")) + sorted(
         f"ablations/{p.name}" for p in (RESULTS_DIR / "ablations").glob("*"))
+    keys = [f"table1_{w}_{k}" for w in ("final", "selected") for k in ("success_pct", "collision_pct")]
     rows, seen = [], set()
     for study in studies:
-        for name, path in train_runs(study).items():
-            _, ev = train_metrics(path)
-            if name.rsplit("-s", 1)[0] != method or not len(ev) or "success_rate" not in ev:
-                continue
-            final_step, best_step = policy_steps(path, ev)
-            at = ev.set_index("step").success_rate
-            for which, side, step in (("final", "policy", final_step), ("selected", "best_policy", best_step)):
-                t = path / f"table1-{side}" / "table.csv"
-                if (which == "selected" and step == final_step) or not t.exists() or step not in at:
+        paths = train_runs(study)
+        summary = study_summary(study).reindex(columns=["run", "method", "best_step", "best_pct", "final_step",
+                                                         "final_pct", *keys])
+        for r in summary[(summary.method == method) & summary.run.isin(paths)].itertuples():
+            for which, side, step, pct in (("final", "policy", r.final_step, r.final_pct),
+                                           ("selected", "best_policy", r.best_step, r.best_pct)):
+                success, collision = (getattr(r, f"table1_{which}_{k}") for k in ("success_pct", "collision_pct"))
+                if (which == "selected" and step == r.final_step) or pd.isna(success) or pd.isna(pct):
                     continue
-                sidecar = path / f"{side}.json"
-                key = (json.loads(sidecar.read_text()).get("sha256") if sidecar.exists() else None) or str(t.resolve())
+                sidecar = paths[r.run] / f"{side}.json"
+                sha = json.loads(sidecar.read_text()).get("sha256") if sidecar.exists() else None
+                key = sha or str(sidecar)
                 if key in seen:
                     continue
                 seen.add(key)
-                r = pd.read_csv(t).iloc[0]
-                rows.append({"study": study, "run": name, "which": which, "step": step,
-                             "validation_pct": 100 * at[step], "table1_success_pct": r["success_pct"],
-                             "table1_collision_pct": r["collision_pct"]})
+                rows.append({"study": study, "run": r.run, "which": which, "step": int(step), "validation_pct": pct,
+                             "table1_success_pct": success, "table1_collision_pct": collision})
     return pd.DataFrame(rows, columns=["study", "run", "which", "step", "validation_pct", "table1_success_pct",
                                        "table1_collision_pct"])
 

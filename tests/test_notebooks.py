@@ -87,7 +87,7 @@ def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch
 
     monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
     monkeypatch.setattr(runs, "RESULTS_DIR", tmp_path)
-    table = "method,success_pct,collision_pct\nours,{},{}\n"
+    table = "method,success_pct,collision_pct,timeout_pct,mean_speed_mps,converged_pct\nours,{},{},0,8.0,100\n"
 
     def run(study, name, curve, sides):  # sides: {"policy" | "best_policy": (step, sha256, Table I success)}
         d = tmp_path / study / name
