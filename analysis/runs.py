@@ -126,12 +126,13 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     return pd.concat([df, means], ignore_index=True)
 
 
-def validation_vs_table1(method: str = "ours") -> pd.DataFrame:
-    """Every committed ``method`` policy with both a validation and a Table I evaluation, one row each: the
-    recipe studies (``train-*``) and every ``ablations/<study>``, final and selected policies of their
-    ``study_summary`` (a selected policy saved at the final step counts once), policy files seen in two studies
-    (by their sidecars' sha256, e.g. ``eval2500`` re-using ``recipe-amd``'s) once. What a 20-episode validation
-    predicts of Table I, the question checkpoint selection rests on."""
+def validation_vs_table1(method: str = "ours", episodes: int | None = 20) -> pd.DataFrame:
+    """Every committed ``method`` policy with both a validation of ``episodes`` episodes (None: any number)
+    and a Table I evaluation, one row each: the recipe studies (``train-*``) and every ``ablations/<study>``,
+    final and selected policies of their ``study_summary`` (a selected policy saved at the final step counts
+    once), policy files seen in two studies (by their sidecars' sha256, e.g. ``eval2500`` re-using
+    ``recipe-amd``'s) once. What a validation of that size predicts of Table I, the question checkpoint
+    selection rests on."""
     studies = sorted(p.name for p in RESULTS_DIR.glob("train-*")) + sorted(
         f"ablations/{p.name}" for p in (RESULTS_DIR / "ablations").glob("*"))
     keys = [f"table1_{w}_{k}" for w in ("final", "selected") for k in ("success_pct", "collision_pct")]
@@ -141,10 +142,14 @@ def validation_vs_table1(method: str = "ours") -> pd.DataFrame:
         summary = study_summary(study).reindex(columns=["run", "method", "best_step", "best_pct", "final_step",
                                                          "final_pct", *keys])
         for r in summary[(summary.method == method) & summary.run.isin(paths)].itertuples():
+            sizes = pd.read_csv(paths[r.run] / "evals.csv").set_index("step").episodes
             for which, side, step, pct in (("final", "policy", r.final_step, r.final_pct),
                                            ("selected", "best_policy", r.best_step, r.best_pct)):
                 success, collision = (getattr(r, f"table1_{which}_{k}") for k in ("success_pct", "collision_pct"))
                 if (which == "selected" and step == r.final_step) or pd.isna(success) or pd.isna(pct):
+                    continue
+                size = int(sizes[step])
+                if episodes is not None and size != episodes:
                     continue
                 sidecar = paths[r.run] / f"{side}.json"
                 sha = json.loads(sidecar.read_text()).get("sha256") if sidecar.exists() else None
@@ -153,9 +158,10 @@ def validation_vs_table1(method: str = "ours") -> pd.DataFrame:
                     continue
                 seen.add(key)
                 rows.append({"study": study, "run": r.run, "which": which, "step": int(step), "validation_pct": pct,
-                             "table1_success_pct": success, "table1_collision_pct": collision})
-    return pd.DataFrame(rows, columns=["study", "run", "which", "step", "validation_pct", "table1_success_pct",
-                                       "table1_collision_pct"])
+                             "validation_episodes": size, "table1_success_pct": success,
+                             "table1_collision_pct": collision})
+    return pd.DataFrame(rows, columns=["study", "run", "which", "step", "validation_pct", "validation_episodes",
+                                       "table1_success_pct", "table1_collision_pct"])
 
 
 def stable_curve_odds(p: float, episodes: int, evaluations: int, tol_pts: float = 10.0) -> float:

@@ -82,18 +82,19 @@ def test_study_summary_reads_each_run_and_averages_per_method(tmp_path, monkeypa
 
 def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch):
     """Final and selected policies of the recipe studies and the ablations, each with the validation at its
-    own step; a selected policy saved at the final step, and a file another study re-uses (same sha256), once."""
+    own step; a selected policy saved at the final step, and a file another study re-uses (same sha256), once;
+    validations of another size than asked for left out."""
     from analysis import runs
 
     monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
     monkeypatch.setattr(runs, "RESULTS_DIR", tmp_path)
     table = "method,success_pct,collision_pct,timeout_pct,mean_speed_mps,converged_pct\nours,{},{},0,8.0,100\n"
 
-    def run(study, name, curve, sides):  # sides: {"policy" | "best_policy": (step, sha256, Table I success)}
+    def run(study, name, curve, sides, episodes=20):  # sides: {"policy" | "best_policy": (step, sha256, Table I success)}
         d = tmp_path / study / name
         d.mkdir(parents=True)
         (d / "metrics.csv").write_text("step,success,collision,timeout,off_road\n1,False,False,False,False\n")
-        (d / "evals.csv").write_text("step,success_rate\n" + curve)
+        (d / "evals.csv").write_text("step,episodes,success_rate\n" + curve.replace(",", f",{episodes},"))
         for side, (step, sha, success) in sides.items():
             (d / f"{side}.json").write_text(json.dumps({"step": step, "sha256": sha}))
             (d / f"table1-{side}").mkdir()
@@ -103,10 +104,15 @@ def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch
     run("train-x", "ours-s1", "5000,0.3\n10000,0.7\n", {"policy": (10000, "c", 75), "best_policy": (10000, "c", 75)})
     run("ablations/again", "ours-s0", "5000,0.9\n10000,0.5\n", {"policy": (10000, "a", 60)})  # re-used file
     run("ablations/vanilla", "vanilla-rl-s0", "5000,0.4\n", {"policy": (5000, "d", 40)})
+    run("ablations/v50", "ours-s0", "5000,0.86\n", {"policy": (5000, "e", 84)}, episodes=50)
     df = runs.validation_vs_table1()
     got = sorted(zip(df.study, df.run, df.which, df.validation_pct, df.table1_success_pct))
     assert got == [("train-x", "ours-s0", "final", 50, 60), ("train-x", "ours-s0", "selected", 90, 80),
                    ("train-x", "ours-s1", "final", 70, 75)]
+    assert set(df.validation_episodes) == {20}
+    v50 = runs.validation_vs_table1(episodes=50)
+    assert list(zip(v50.study, v50.validation_pct, v50.validation_episodes)) == [("ablations/v50", 86, 50)]
+    assert len(runs.validation_vs_table1(episodes=None)) == 4
     assert list(runs.validation_vs_table1("vanilla-rl").table1_collision_pct) == [60]
 
 
