@@ -96,7 +96,7 @@ def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation
-    curve, the best and final validation, and the run's Table I evaluation of its final (``table1-policy``) and
+    curve, the best and final validation (and their sizes in episodes), and the run's Table I evaluation of its final (``table1-policy``) and
     selected (``table1-best_policy``, or the final one where both were saved at the same step) policy. Missing
     evaluations are NaN, so a study still running or the CI examples summarise too."""
     rows = []
@@ -106,9 +106,11 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
         row = {"run": name, "method": name.rsplit("-s", 1)[0], "validation_pct": curve}
         if len(ev):
             final_step, best_step = policy_steps(path, ev)
-            at = ev.set_index("step").success_rate
-            row.update(best_step=best_step, best_pct=100 * at.get(best_step, np.nan), final_step=final_step,
-                       final_pct=100 * ev.success_rate.iloc[-1])
+            at = ev.set_index("step")
+            size = at.episodes if "episodes" in at else pd.Series(np.nan, index=at.index)
+            row.update(best_step=best_step, best_pct=100 * at.success_rate.get(best_step, np.nan),
+                       best_episodes=size.get(best_step, np.nan), final_step=final_step,
+                       final_pct=100 * ev.success_rate.iloc[-1], final_episodes=size.iloc[-1])
         for which, sub in (("final", "table1-policy"), ("selected", "table1-best_policy")):
             t = path / sub / "table.csv"
             if which == "selected" and not t.exists() and len(ev) and row["best_step"] == row["final_step"]:
@@ -121,7 +123,7 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if not len(df):
         return df
-    means = df.drop(columns=["best_step", "final_step"], errors="ignore").groupby("method").mean(numeric_only=True)
+    means = df.drop(columns=["best_step", "final_step", "best_episodes", "final_episodes"], errors="ignore").groupby("method").mean(numeric_only=True)
     means = means.reset_index().assign(run=lambda m: m.method + " mean")
     return pd.concat([df, means], ignore_index=True)
 
@@ -139,16 +141,14 @@ def validation_vs_table1(method: str = "ours", episodes: int | None = 20) -> pd.
     rows, seen = [], set()
     for study in studies:
         paths = train_runs(study)
-        summary = study_summary(study).reindex(columns=["run", "method", "best_step", "best_pct", "final_step",
-                                                         "final_pct", *keys])
+        summary = study_summary(study).reindex(columns=["run", "method", "best_step", "best_pct", "best_episodes",
+                                                         "final_step", "final_pct", "final_episodes", *keys])
         for r in summary[(summary.method == method) & summary.run.isin(paths)].itertuples():
-            sizes = pd.read_csv(paths[r.run] / "evals.csv").set_index("step").episodes
-            for which, side, step, pct in (("final", "policy", r.final_step, r.final_pct),
-                                           ("selected", "best_policy", r.best_step, r.best_pct)):
+            for which, side, step, pct, size in (("final", "policy", r.final_step, r.final_pct, r.final_episodes),
+                                                 ("selected", "best_policy", r.best_step, r.best_pct, r.best_episodes)):
                 success, collision = (getattr(r, f"table1_{which}_{k}") for k in ("success_pct", "collision_pct"))
                 if (which == "selected" and step == r.final_step) or pd.isna(success) or pd.isna(pct):
                     continue
-                size = int(sizes[step])
                 if episodes is not None and size != episodes:
                     continue
                 sidecar = paths[r.run] / f"{side}.json"
@@ -158,7 +158,7 @@ def validation_vs_table1(method: str = "ours", episodes: int | None = 20) -> pd.
                     continue
                 seen.add(key)
                 rows.append({"study": study, "run": r.run, "which": which, "step": int(step), "validation_pct": pct,
-                             "validation_episodes": size, "table1_success_pct": success,
+                             "validation_episodes": int(size), "table1_success_pct": success,
                              "table1_collision_pct": collision})
     return pd.DataFrame(rows, columns=["study", "run", "which", "step", "validation_pct", "validation_episodes",
                                        "table1_success_pct", "table1_collision_pct"])
