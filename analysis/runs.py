@@ -96,9 +96,9 @@ def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation
-    curve, the best and final validation (and their sizes in episodes), and the run's Table I evaluation of its final (``table1-policy``) and
-    selected (``table1-best_policy``, or the final one where both were saved at the same step) policy. Missing
-    evaluations are NaN, so a study still running or the CI examples summarise too."""
+    curve, the best and final validation (and their sizes in episodes), and the run's Table I evaluation of its
+    final (``table1-policy``) and selected (``table1-best_policy``, or the final one where both were saved at the
+    same step) policy. Missing evaluations are NaN, so a study still running or the CI examples summarise too."""
     rows = []
     for name, path in train_runs(study).items():
         _, ev = train_metrics(path)
@@ -123,7 +123,8 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if not len(df):
         return df
-    means = df.drop(columns=["best_step", "final_step", "best_episodes", "final_episodes"], errors="ignore").groupby("method").mean(numeric_only=True)
+    counts = ["best_step", "final_step", "best_episodes", "final_episodes"]  # not averaged over seeds
+    means = df.drop(columns=counts, errors="ignore").groupby("method").mean(numeric_only=True)
     means = means.reset_index().assign(run=lambda m: m.method + " mean")
     return pd.concat([df, means], ignore_index=True)
 
