@@ -423,6 +423,8 @@ class SACConfig:
 
     hidden: int = F(256, "units per hidden layer of actor and critics [-]")
     layers: int = F(2, "hidden layers (LeakyReLU) [-]")
+    critics: int = F(2, "Q networks; the critics' target and the actor's loss take their minimum (paper: 2, the twin "
+                        "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
     lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
@@ -465,6 +467,7 @@ class SACConfig:
     def __post_init__(self) -> None:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
                (self.hidden, self.layers))
+        _check(self.critics >= 1, "sac.critics", "must be at least 1", self.critics)
         _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)

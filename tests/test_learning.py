@@ -223,6 +223,52 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
     assert np.isfinite(out["loss_q"]) and all(not torch.equal(before[k], after[k]) for k in norms)
 
 
+def test_more_critics_are_trained_apart_and_the_target_is_their_minimum():
+    from dataclasses import replace
+
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from latent_mpc.config import ConfigError
+    from latent_mpc.learning.sac import SACAgent
+
+    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
+    sac = replace(training_config(Config()).sac, batch_size=16, critics=4)
+    agent = SACAgent(5, low, high, sac, seed=0)
+    w = agent.loss.qvalue_network_params.flatten_keys()["module.0.weight"]
+    assert w.shape[0] == 4 and all(not torch.equal(w[0], w[i]) for i in (1, 2, 3))  # four critics, apart
+    rng = np.random.default_rng(0)
+    agent.store(rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
+                rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    before = w.clone()
+    assert np.isfinite(agent.update(3)["loss_q"])
+    assert all(not torch.equal(before[i], w[i]) for i in range(4))  # every critic learns
+    # the bootstrap is the minimum over all four target critics (minus the entropy term)
+    batch = agent.buffer.sample()
+    batch.set(("next", "observation"), agent.norm.normalize(batch["next", "observation"]))
+    torch.manual_seed(1)
+    target = agent.loss._compute_target_v2(batch.clone())
+    torch.manual_seed(1)
+    nxt = batch["next"].clone()
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        with agent.loss.actor_network_params.to_module(agent.loss.actor_network):
+            dist = agent.loss.actor_network.get_dist(nxt)
+            a = dist.rsample()
+            logp = dist.log_prob(a)
+        nxt.set("action", a)
+        qs = torch.stack([_q_with(agent, i, nxt) for i in range(4)])
+    v = qs.min(0)[0].squeeze(-1) - agent.loss._alpha * logp
+    expected = batch["next", "reward"].squeeze(-1) + agent.loss.value_estimator.gamma * v
+    assert torch.allclose(target.squeeze(-1), expected, atol=1e-5)
+    with pytest.raises(ConfigError, match="sac.critics"):
+        replace(sac, critics=0)
+
+
+def _q_with(agent, i, td):
+    """Target critic ``i``'s Q(s, a) for the observation and action in ``td``."""
+    with agent.loss.target_qvalue_network_params[i].to_module(agent.loss.qvalue_network):
+        return agent.loss.qvalue_network(td.clone())["state_action_value"]
+
+
 def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
     from dataclasses import replace
 

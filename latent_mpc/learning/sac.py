@@ -1,4 +1,4 @@
-"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, twin Q critics, SACLoss, SoftUpdate,
+"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, twin (``sac.critics``) Q critics, SACLoss, SoftUpdate,
 a FIFO replay buffer, and an observation normaliser (a TorchRL ObservationNorm).
 
 The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``sac.action_space =
@@ -107,7 +107,7 @@ class SACAgent:
         if cfg.obs_norm == "fixed" and obs_range is None:
             obs_range = (np.full(obs_dim, -1.0), np.ones(obs_dim))  # identity until a policy's scales are loaded
         self.norm = ObsNorm(obs_dim, obs_range if cfg.obs_norm == "fixed" else None)
-        self.loss = SACLoss(self.actor, self.qvalue, num_qvalue_nets=2, loss_function="l2",
+        self.loss = SACLoss(self.actor, self.qvalue, num_qvalue_nets=cfg.critics, loss_function="l2",
                             alpha_init=cfg.alpha_init, min_alpha=cfg.alpha_min or None,
                             action_spec=self.action_spec, delay_qvalue=True)
         self.every = max(1, cfg.decision_every)  # env steps per decision (0, not resolved to a method: 1)
