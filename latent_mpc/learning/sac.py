@@ -1,4 +1,4 @@
-"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, twin (``sac.critics``) Q critics, SACLoss, SoftUpdate,
+"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, ``sac.critics`` Q critics (the paper's twin), SACLoss, SoftUpdate,
 a FIFO replay buffer, and an observation normaliser (a TorchRL ObservationNorm).
 
 The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``sac.action_space =
