@@ -1,5 +1,5 @@
-"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, ``sac.critics`` Q critics (the paper's twin), SACLoss, SoftUpdate,
-a FIFO replay buffer, and an observation normaliser (a TorchRL ObservationNorm).
+"""The SAC agent, built from TorchRL parts: tanh-Gaussian actor, ``sac.critics`` Q critics (the paper's
+twin), SACLoss, SoftUpdate, a FIFO replay buffer, and an observation normaliser (a TorchRL ObservationNorm).
 
 The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``sac.action_space =
 'unit'``) or on the box itself (``'box'``, the paper's code); :meth:`SACAgent.act` and
