@@ -201,21 +201,30 @@ def test_a_policy_trained_with_range_rates_is_compared_with_them(tmp_path):
     assert len(pd.read_csv(out / "episodes.csv")) == 1  # the 150-feature policy ran in a 150-feature env
 
 
+#: The action box (a [m/s²], δ [rad]) of the learner tests that build a SACAgent by hand.
+LOW, HIGH = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
+
+
+def _transitions(rng: np.random.Generator, n: int = 64, obs_dim: int = 5) -> tuple[np.ndarray, ...]:
+    """``n`` random transitions for :meth:`SACAgent.store`: observations, actions in the box, rewards, next
+    observations, none terminal."""
+    return (rng.normal(size=(n, obs_dim)), rng.uniform(LOW, HIGH, size=(n, 2)), rng.normal(size=n),
+            rng.normal(size=(n, obs_dim)), np.zeros(n, dtype=bool))
+
+
 def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone():
     from dataclasses import replace
 
     from latent_mpc.learning.sac import SACAgent
 
-    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
     sac = replace(training_config(Config()).sac, batch_size=16, critic_norm="layer")
-    agent = SACAgent(5, low, high, sac, seed=0)
-    plain = SACAgent(5, low, high, replace(sac, critic_norm="none"), seed=0)
+    agent = SACAgent(5, LOW, HIGH, sac, seed=0)
+    plain = SACAgent(5, LOW, HIGH, replace(sac, critic_norm="none"), seed=0)
     ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
     assert len(ln) == sac.layers and not any(isinstance(m, torch.nn.LayerNorm) for m in agent.actor.modules())
     assert agent.state()["policy"]["actor"].keys() == plain.state()["policy"]["actor"].keys()
     rng = np.random.default_rng(0)
-    agent.store(rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
-                rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    agent.store(*_transitions(rng))
     norms = ("module.1.weight", "module.4.weight")  # the two critics' LayerNorm gains (stacked)
     before = {k: agent.loss.qvalue_network_params.flatten_keys()[k].clone() for k in norms}
     out = agent.update(3)
@@ -231,14 +240,12 @@ def test_more_critics_are_trained_apart_and_the_target_is_their_minimum():
     from latent_mpc.config import ConfigError
     from latent_mpc.learning.sac import SACAgent
 
-    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
     sac = replace(training_config(Config()).sac, batch_size=16, critics=4)
-    agent = SACAgent(5, low, high, sac, seed=0)
+    agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     w = agent.loss.qvalue_network_params.flatten_keys()["module.0.weight"]
     assert w.shape[0] == 4 and all(not torch.equal(w[0], w[i]) for i in (1, 2, 3))  # four critics, apart
     rng = np.random.default_rng(0)
-    agent.store(rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
-                rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    agent.store(*_transitions(rng))
     before = w.clone()
     assert np.isfinite(agent.update(3)["loss_q"])
     assert all(not torch.equal(before[i], w[i]) for i in range(4))  # every critic learns
@@ -274,17 +281,15 @@ def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
 
     from latent_mpc.learning.sac import SACAgent
 
-    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
     rng = np.random.default_rng(0)
-    data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
-            rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    data = _transitions(rng)
     ours, vanilla = (training_config(replace_path(Config(), "train.method", m)).sac for m in ("ours", "vanilla-rl"))
     assert ours.alpha_min == ours.alpha_init and vanilla.alpha_min == 0  # the methods' defaults, resolved
     with pytest.raises(ValueError, match="alpha_min"):  # unresolved, a learner refuses to guess the method
-        SACAgent(5, low, high, Config().sac, seed=0)
+        SACAgent(5, LOW, HIGH, Config().sac, seed=0)
     alphas = {}
     for sac in (ours, vanilla):
-        agent = SACAgent(5, low, high, replace(sac, batch_size=16), seed=0)
+        agent = SACAgent(5, LOW, HIGH, replace(sac, batch_size=16), seed=0)
         agent.store(*data)
         alphas[sac.alpha_min] = agent.update(20)["alpha"]
     assert alphas[0.0] < ours.alpha_init  # unfloored, the initial policy's entropy is above target: alpha falls
@@ -297,13 +302,11 @@ def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns
     from latent_mpc.harness.methods import save_policy
     from latent_mpc.learning.sac import SACAgent
 
-    low, high = np.array([-9.0, -0.75]), np.array([4.5, 0.75])
     rate = 0.25
     sac = replace(training_config(Config()).sac, batch_size=16, actor_ema=rate)
-    agent, plain = SACAgent(5, low, high, sac, seed=0), SACAgent(5, low, high, replace(sac, actor_ema=0.0), seed=0)
+    agent, plain = SACAgent(5, LOW, HIGH, sac, seed=0), SACAgent(5, LOW, HIGH, replace(sac, actor_ema=0.0), seed=0)
     rng = np.random.default_rng(0)
-    data = (rng.normal(size=(64, 5)), rng.uniform(low, high, size=(64, 2)), rng.normal(size=64),
-            rng.normal(size=(64, 5)), np.zeros(64, dtype=bool))
+    data = _transitions(rng)
     for a in (agent, plain):
         a.store(*data)
     expected = [p.clone() for p in agent.policy.parameters()]
@@ -323,7 +326,7 @@ def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns
     cfg = replace_path(Config(), "sac.actor_ema", rate)
     path = save_policy(tmp_path / "p.pt", agent, "vanilla-rl", cfg, {})
     np.testing.assert_allclose(load_policy(path, "vanilla-rl", 5, cfg).act(obs, True), agent.act(obs, True))
-    again = SACAgent(5, low, high, sac, seed=3)
+    again = SACAgent(5, LOW, HIGH, sac, seed=3)
     again.load_state(agent.state())
     np.testing.assert_array_equal(again.act(obs, True), agent.act(obs, True))
     assert all(torch.equal(p, q) for p, q in zip(again.actor.parameters(), agent.actor.parameters()))
