@@ -21,12 +21,16 @@ EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
 KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
-#: ``<method>-s<seed>``; ``pick('train')`` is the run the shipped ours policy comes from. ``steps`` is a
-#: small comparison with per-step logs (Table I's first trials), small enough to commit; ``references`` the
-#: shipped ours on all of Table I's trials with the per-step columns its references need.
-RESULTS = {"train": "train-floor", "compare": "compare-table1", "steps": "compare-steps", "noise": "noise-floor",
-           "transfer": "transfer-floor", "references": "table1-ours-steps"}
+#: ``<method>-s<seed>`` (ours' recipe study: its ablation ``coll300-lr1e4``, adopted); ``pick('train')`` is the
+#: run the shipped ours policy comes from. ``steps`` is a small comparison with per-step logs (Table I's first
+#: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
+#: per-step columns its references need.
+RESULTS = {"train": "ablations/coll300-lr1e4", "compare": "compare-table1", "steps": "compare-steps",
+           "noise": "noise-floor", "transfer": "transfer-floor", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s4"
+#: Vanilla-RL's recipe study on the machine ours' was run on (its recipe: the paper's collision cost and
+#: learning rate, no temperature floor).
+VANILLA_STUDY = "ablations/vanilla-amd"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv", "references": "steps.parquet"}
 

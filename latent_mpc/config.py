@@ -166,6 +166,7 @@ TrafficMode = Literal["full", "simplified"]
 TRAFFIC_MODES = typing.get_args(TrafficMode)
 #: Why an episode is (still) running or ended; ``info['reason']`` of the environment.
 REASONS = ("running", "success", "collision", "off_road", "timeout", "ego_lost")
+PAPER_COLLISION = -100.0  # r_coll of Table IV [-]
 
 
 @dataclass(frozen=True)
@@ -245,7 +246,9 @@ class EpisodeConfig:
 class RewardConfig:
     """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
 
-    collision: float = F(-100.0, "r_coll, once on collision [-]")
+    collision: float = F(0.0, "r_coll, once on collision; 0 = the method's: -300 for training ours (three times the "
+                               "paper's, README: Training), the paper's -100 for training Vanilla-RL and in every "
+                               "evaluation [-]")
     timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
     offroad_end: float = F(-100.0, "added to r_road once when the episode ends off the road (off_road or ego_lost); "
                                    "the paper's car could keep driving off-road, ours cannot [-]")
@@ -258,9 +261,15 @@ class RewardConfig:
     headway_margin_m: float = F(0.3, "r_head: the envelope's clearance around the ego's body on every side [m]")
 
     def __post_init__(self) -> None:
+        _check(self.collision <= 0, "reward.collision", "must be <= 0 (a cost), or 0 for the method's", self.collision)
         _check(self.headway_weight >= 0, "reward.headway_weight", "must be >= 0", self.headway_weight)
         _check(self.headway_s >= 0 and self.headway_margin_m >= 0, "reward.headway_s",
                "headway_s and headway_margin_m must be >= 0", (self.headway_s, self.headway_margin_m))
+
+    def collision_cost(self) -> float:
+        """r_coll the environment pays: ``collision``, or where it is 0 (the method's, left unresolved because
+        no training run of ours resolved it: ``config.training_config``) the paper's -100."""
+        return self.collision or PAPER_COLLISION
 
 
 @section("sumo")
@@ -425,7 +434,8 @@ class SACConfig:
     layers: int = F(2, "hidden layers (LeakyReLU) [-]")
     critics: int = F(2, "Q networks; the critics' target and the actor's loss take their minimum (paper: 2, the twin "
                         "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
-    lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature [-]")
+    lr: float = F(0.0, "Adam learning rate of actor, critics and temperature; 0 = the method's: 1e-4 for ours "
+                       "(README: Training), the paper's 3e-4 for vanilla-rl [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
@@ -445,7 +455,7 @@ class SACConfig:
                                "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
                                "reference held 0.5 s), 1 for vanilla-rl (its controls); paper: 1 [steps]")
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
-                                      "collision costs its -100 (the paper clips at -5, Sec. IV-D) [-]")
+                                      "collision costs its reward.collision (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
     action_space: Literal["unit", "box"] = F(
         "unit", "'unit': the tanh-Gaussian acts in [-1, 1]^n, mapped affinely onto the method's action box; 'box' "
@@ -468,6 +478,7 @@ class SACConfig:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
                (self.hidden, self.layers))
         _check(self.critics >= 1, "sac.critics", "must be at least 1", self.critics)
+        _check(self.lr >= 0, "sac.lr", "must be > 0, or 0 for the method's", self.lr)
         _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)
@@ -570,10 +581,17 @@ class Config:
 
 def training_config(cfg: Config) -> Config:
     """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
-    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision, and
-    ``sac.alpha_min`` = -1 to its method's floor (ours ``alpha_init``, vanilla-rl none)."""
+    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision,
+    ``sac.alpha_min`` = -1 to its method's floor (ours ``alpha_init``, vanilla-rl none), and
+    ``reward.collision`` = 0 and ``sac.lr`` = 0 to the method's (ours -300 and 1e-4, vanilla-rl the
+    paper's -100 and 3e-4)."""
+    ours = cfg.train.method == "ours"
+    if not cfg.env.reward.collision:
+        cfg = replace_path(cfg, "env.reward.collision", 3 * PAPER_COLLISION if ours else PAPER_COLLISION)
+    if not cfg.sac.lr:
+        cfg = replace_path(cfg, "sac.lr", 1e-4 if ours else 3e-4)
     if cfg.sac.alpha_min < 0:
-        cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if cfg.train.method == "ours" else 0.0)
+        cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if ours else 0.0)
     if not cfg.sac.decision_every:
         cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
     if not cfg.sac.updates_per_round:

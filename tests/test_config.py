@@ -6,7 +6,7 @@ import pytest
 
 from latent_mpc.cli import build_parser, main
 from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RewardConfig, RoadConfig,
-                               SACConfig, TrafficConfig, replace_path)
+                               SACConfig, TrafficConfig, replace_path, training_config)
 
 
 @pytest.mark.parametrize("make, field", [
@@ -21,6 +21,8 @@ from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCCon
     (lambda: SACConfig(actor_ema=1.0), "sac.actor_ema"),
     (lambda: SACConfig(alpha_init=0.005, alpha_min=0.01), "sac.alpha_min"),  # a floor above the start
     (lambda: SACConfig(alpha_min=-0.5), "sac.alpha_min"),
+    (lambda: RewardConfig(collision=50.0), "reward.collision"),  # a reward for crashing
+    (lambda: SACConfig(lr=-1e-4), "sac.lr"),
 ])
 def test_invalid_values_name_the_field(make, field):
     with pytest.raises(ConfigError, match=f"^{field}:"):
@@ -41,6 +43,22 @@ def test_mpc_step_and_vehicle_come_from_the_env():
     cfg = replace_path(Config(), "env.step_s", 0.05)
     cfg = replace_path(cfg, "env.ego.wheelbase_m", 3.0)
     assert cfg.mpc.dt_s == 0.05 and cfg.mpc.ego.wheelbase_m == 3.0
+
+
+def test_the_methods_collision_cost_and_learning_rate_resolve_per_method_and_given_values_stay():
+    def trained(method: str, **given) -> Config:
+        cfg = replace_path(Config(), "train.method", method)
+        for path, value in given.items():
+            cfg = replace_path(cfg, path.replace("__", "."), value)
+        return training_config(cfg)
+
+    ours, vanilla = trained("ours"), trained("vanilla-rl")
+    assert (ours.env.reward.collision, ours.sac.lr) == (-300.0, 1e-4)  # ours' recipe
+    assert (vanilla.env.reward.collision, vanilla.sac.lr) == (-100.0, 3e-4)  # the paper's
+    assert Config().env.reward.collision_cost() == -100.0  # an evaluation's environment pays the paper's
+    assert training_config(ours) == ours  # resolving twice (a resumed run) changes nothing
+    given = trained("ours", env__reward__collision=-100.0, sac__lr=3e-4)
+    assert (given.env.reward.collision, given.sac.lr) == (-100.0, 3e-4)
 
 
 def test_cli_help_documents_every_field_with_units(capsys):

@@ -94,7 +94,7 @@ def test_collision_is_detected_by_own_box_overlap(make_env):
             break
     assert info["reason"] == "collision" and info["collision"]
     assert info["collided_with"] == ["p0"]
-    assert info["reward_terms"]["coll"] == -100.0
+    assert info["reward_terms"]["coll"] == -100.0  # the paper's, as every environment outside ours' training pays
     assert "sumo_collisions" in info  # SUMO's own report is recorded next to ours
 
 

@@ -23,7 +23,8 @@ import torch
 from baselines.oracle_mpc import hard_mpc, soft_mpc
 from latent_mpc.atomic import replacing, write_text
 from baselines.vanilla_rl import ControlGuard
-from latent_mpc.config import METHODS, Config, ConfigError, DecisionRanges, MPCConfig, replace_path
+from latent_mpc.config import (METHODS, Config, ConfigError, DecisionRanges, MPCConfig, replace_path,
+                               training_config)
 from latent_mpc.harness.latent_env import LatentMPCEnv
 from latent_mpc.learning.sac import SACAgent
 from latent_mpc.sim import RingRoadEnv
@@ -219,7 +220,8 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
 
     # files from before the unit box acted on the box itself
     try:
-        sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
+        sac = dataclasses.replace(training_config(replace_path(cfg, "train.method", method)).sac,
+                                  hidden=blob["hidden"], layers=blob["layers"],
                                   action_space=blob.get("action_space", "box"),
                                   decision_every=blob.get("decision_every", 1),
                                   actor_ema=0.0,  # the file holds the one actor that acts

@@ -41,10 +41,11 @@ class RingRoadEnv(gym.Env):
     (normalisation belongs to the learner).
 
     ## Rewards (Table IV; terms in ``info['reward_terms']``)
-    forward progress x~_{t-1} - x~_t, mean speed on reaching the goal, -100 on collision,
-    -|y - y_bound| of the footprint while it is off the road, -|delta|, -100 on time-out; with
-    ``reward.headway_weight`` > 0 also -weight x how deep a participant reaches into the ego's headway
-    envelope (:func:`~latent_mpc.sim.geometry.headway_intrusion`; not in the paper).
+    forward progress x~_{t-1} - x~_t, mean speed on reaching the goal, ``reward.collision`` on collision
+    (the paper's -100 unless a training run of ours resolved it to -300), -|y - y_bound| of the footprint
+    while it is off the road, -|delta|, -100 on time-out; with ``reward.headway_weight`` > 0 also -weight
+    x how deep a participant reaches into the ego's headway envelope
+    (:func:`~latent_mpc.sim.geometry.headway_intrusion`; not in the paper).
 
     ## Starting state
     Ego at a random point of the ring on a lane centre (random lane unless ``episode.start_lane``),
@@ -189,7 +190,7 @@ class RingRoadEnv(gym.Env):
             terms["head"] = -self.cfg.reward.headway_weight * info["headway_intrusion"]
         reason = info["reason"]
         if reason == "collision":
-            terms["coll"] = self.cfg.reward.collision
+            terms["coll"] = self.cfg.reward.collision_cost()
         if reason in ("off_road", "ego_lost"):
             terms["road"] += self.cfg.reward.offroad_end
         if reason == "success" and self.cfg.reward.speed_bonus:
