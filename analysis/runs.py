@@ -27,7 +27,7 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: per-step columns its references need.
 RESULTS = {"train": "ablations/coll300-lr1e4", "compare": "compare-table1", "steps": "compare-steps",
            "noise": "noise-floor", "transfer": "transfer-floor", "references": "table1-ours-steps"}
-SHIPPED_TRAIN_RUN = "ours-s4"
+SHIPPED_TRAIN_RUN = "ours-s0"
 #: Vanilla-RL's recipe study on the machine ours' was run on (its recipe: the paper's collision cost and
 #: learning rate, no temperature floor).
 VANILLA_STUDY = "ablations/vanilla-amd"
