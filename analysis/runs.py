@@ -26,7 +26,7 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
 #: per-step columns its references need.
 RESULTS = {"train": "ablations/coll300-lr1e4", "compare": "compare-table1", "steps": "compare-steps",
-           "noise": "noise-floor", "transfer": "transfer-floor", "references": "table1-ours-steps"}
+           "noise": "noise-lr1e4", "transfer": "transfer-lr1e4", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s0"
 #: Vanilla-RL's recipe study on the machine ours' was run on (its recipe: the paper's collision cost and
 #: learning rate, no temperature floor).
