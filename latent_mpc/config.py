@@ -247,8 +247,8 @@ class RewardConfig:
     """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
 
     collision: float = F(0.0, "r_coll, once on collision; 0 = the method's: -300 for training ours (three times the "
-                               "paper's, README: Training), the paper's -100 for training Vanilla-RL and in every "
-                               "evaluation [-]")
+                               "paper's, README: Training; its validations pay it too), the paper's -100 for training "
+                               "Vanilla-RL and outside training (compare, noise, transfer: a logged return only) [-]")
     timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
     offroad_end: float = F(-100.0, "added to r_road once when the episode ends off the road (off_road or ego_lost); "
                                    "the paper's car could keep driving off-road, ours cannot [-]")
@@ -593,7 +593,7 @@ def training_config(cfg: Config) -> Config:
     if cfg.sac.alpha_min < 0:
         cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if ours else 0.0)
     if not cfg.sac.decision_every:
-        cfg = replace_path(cfg, "sac.decision_every", 5 if cfg.train.method == "ours" else 1)
+        cfg = replace_path(cfg, "sac.decision_every", 5 if ours else 1)
     if not cfg.sac.updates_per_round:
         cfg = replace_path(cfg, "sac.updates_per_round", max(1, round(cfg.sac.update_every / cfg.sac.decision_every)))
     return cfg
