@@ -46,10 +46,10 @@ def test_mpc_step_and_vehicle_come_from_the_env():
 
 
 def test_the_methods_collision_cost_and_learning_rate_resolve_per_method_and_given_values_stay():
-    def trained(method: str, **given) -> Config:
+    def trained(method: str, *given: tuple[str, float]) -> Config:
         cfg = replace_path(Config(), "train.method", method)
-        for path, value in given.items():
-            cfg = replace_path(cfg, path.replace("__", "."), value)
+        for path, value in given:
+            cfg = replace_path(cfg, path, value)
         return training_config(cfg)
 
     ours, vanilla = trained("ours"), trained("vanilla-rl")
@@ -57,7 +57,7 @@ def test_the_methods_collision_cost_and_learning_rate_resolve_per_method_and_giv
     assert (vanilla.env.reward.collision, vanilla.sac.lr) == (-100.0, 3e-4)  # the paper's
     assert Config().env.reward.collision_cost() == -100.0  # an evaluation's environment pays the paper's
     assert training_config(ours) == ours  # resolving twice (a resumed run) changes nothing
-    given = trained("ours", env__reward__collision=-100.0, sac__lr=3e-4)
+    given = trained("ours", ("env.reward.collision", -100.0), ("sac.lr", 3e-4))
     assert (given.env.reward.collision, given.sac.lr) == (-100.0, 3e-4)
 
 
