@@ -509,6 +509,10 @@ class TrainConfig:
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
     eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy) [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
+    tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which an "
+                                    "evaluation that ties best_policy's success rate (above 0) competes with it; "
+                                    "the higher success there is best_policy, the earlier one on a second tie; "
+                                    "0: the earlier one always [-]")
     checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
     keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
     threads: int = F(1, "torch intra-op threads of the learner; it updates while the workers step, so on 2 cores a "
@@ -519,6 +523,7 @@ class TrainConfig:
         _check(self.total_steps >= 1, "train.total_steps", "must be >= 1", self.total_steps)
         _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
         _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
+        _check(self.tiebreak_episodes >= 0, "train.tiebreak_episodes", "must be >= 0", self.tiebreak_episodes)
         _check(self.eval_every >= 1 and self.checkpoint_every >= 1, "train.eval_every",
                "eval_every and checkpoint_every must be >= 1", (self.eval_every, self.checkpoint_every))
 

@@ -169,6 +169,42 @@ def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
         env.close()
 
 
+def test_a_tie_at_the_best_validation_is_decided_on_further_validation_seeds(vanilla_run, tmp_path):
+    """The shipped (trained) policy against an untrained one, both tied on the periodic validation:
+    the further episodes pick the trained one whichever came first, and a second tie keeps the earlier."""
+    from latent_mpc.harness.compare import default_policy
+    from latent_mpc.harness.train import break_tie
+
+    trained, untrained = default_policy("vanilla-rl"), vanilla_run / "best_policy.pt"
+    cfg = tiny(**{"env.episode.max_steps": 500, "train.tiebreak_episodes": 2})
+    cfg = policy_config(training_config(cfg), "vanilla-rl", trained)
+    run = tmp_path / "run"
+    run.mkdir()
+
+    def place(src, name, step):
+        shutil.copyfile(src, run / f"{name}.pt")
+        (run / f"{name}.json").write_text(json.dumps({"method": "vanilla-rl", "step": step, "seed": 0}))
+
+    place(untrained, "best_policy", 10)
+    place(trained, "validation_policy", 20)
+    row = break_tie(cfg, run, {"success_rate": 0.5})
+    assert row["replaced"] and row["step"] == 20 and row["best_step"] == 10 and row["episodes"] == 2
+    assert row["new_success_rate"] > row["best_success_rate"] and row["seed"] == cfg.train.eval_seed + 1
+    assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
+    side = json.loads((run / "best_policy.json").read_text())
+    assert side["step"] == 20 and side["eval"] == {"success_rate": 0.5}
+    assert side["tiebreak_eval"]["success_rate"] == row["new_success_rate"]
+
+    place(trained, "validation_policy", 30)  # the same policy again: equal on the further episodes
+    row = break_tie(cfg, run, {"success_rate": 0.5})
+    assert not row["replaced"] and row["new_success_rate"] == row["best_success_rate"]
+    place(untrained, "validation_policy", 40)
+    row = break_tie(cfg, run, {"success_rate": 0.5})
+    assert not row["replaced"] and row["best_step"] == 20
+    assert json.loads((run / "best_policy.json").read_text())["step"] == 20
+    assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
+
+
 def test_a_held_decision_is_one_transition_and_evaluation_holds_it_too(tmp_path):
     run = train(tiny(**{"sac.decision_every": 4, "train.total_steps": 120, "train.checkpoint_every": 1000}),
                 tmp_path / "hold")

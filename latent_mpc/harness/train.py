@@ -13,8 +13,9 @@ continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
-(the best validation so far), validation_policy.pt (the one last validated); with ``sac.actor_ema``
-these hold the averaged actor and online_policy.pt the online one at the end.
+(the best validation so far; a tie is broken on ``train.tiebreak_episodes`` further validation seeds,
+one row per tie in tiebreaks.csv), validation_policy.pt (the one last validated); with
+``sac.actor_ema`` these hold the averaged actor and online_policy.pt the online one at the end.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -32,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from latent_mpc.atomic import replacing
+from latent_mpc.atomic import replacing, write_text
 from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.episodes import rates
 from latent_mpc.harness.methods import USES_ORACLE, method_env, save_policy
@@ -85,26 +87,63 @@ METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision"
            "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
 EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
          "mean_speed_mps", "mean_return"]
+TIEBREAKS = ["step", "best_step", "episodes", "seed", "best_success_rate", "new_success_rate", "best_mean_speed_mps",
+             "new_mean_speed_mps", "replaced"]
 
 
-def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
-    """The deterministic policy on the validation seeds (``train.eval_seed`` + i), spread over
-    ``train.workers`` processes as a comparison's trials are: rates and means.
-
-    The policy travels as ``run/validation_policy.pt``; the workers' training episodes wait meanwhile.
-    """
+def validate(cfg: Config, policy: Path, seed: int, episodes: int, label: str = "validation episodes") -> dict:
+    """The deterministic ``policy`` on the validation seeds ``seed`` + i, spread over ``train.workers``
+    processes as a comparison's trials are: rates and means."""
     from latent_mpc.harness.compare import evaluate_methods
 
     tc = cfg.train
-    path = save_policy(run / "validation_policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed})
-    ev = dataclasses.replace(cfg.eval, trials=tc.eval_episodes, seed=tc.eval_seed, workers=tc.workers, noise_pct=0.0,
+    ev = dataclasses.replace(cfg.eval, trials=episodes, seed=seed, workers=tc.workers, noise_pct=0.0,
                              log_steps=False, backend="local")
-    rows, _, _ = evaluate_methods(replace_path(cfg, "eval", ev), [tc.method], {tc.method: str(path)},
-                                  label="validation episodes")
+    rows, _, _ = evaluate_methods(replace_path(cfg, "eval", ev), [tc.method], {tc.method: str(policy)}, label=label)
     rate = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
     return {"episodes": len(rows), "success_rate": rate("success"), "collision_rate": rate("collision"),
             "timeout_rate": rate("timeout"), "off_road_rate": rate("off_road"),
             "mean_speed_mps": rate("mean_speed_mps"), "mean_return": rate("return")}
+
+
+def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
+    """The periodic validation (``train.eval_episodes`` from ``train.eval_seed``) of the agent's policy,
+    which travels as ``run/validation_policy.pt``; the workers' training episodes wait meanwhile."""
+    tc = cfg.train
+    path = save_policy(run / "validation_policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed})
+    return validate(cfg, path, tc.eval_seed, tc.eval_episodes)
+
+
+def break_tie(cfg: Config, run: Path, res: dict) -> dict:
+    """``run/validation_policy.pt``, whose validation ``res`` tied ``run/best_policy.pt``'s success rate,
+    and best_policy face ``train.tiebreak_episodes`` further validation seeds (those after the periodic
+    ones); the new policy replaces best_policy only with a higher success rate there, so a tie is decided
+    by more validation data instead of by which came first. Table I's seeds are never involved. The
+    incumbent's tie-break result is kept in its sidecar (a later tie evaluates only the newcomer);
+    returns the tiebreaks.csv row."""
+    tc = cfg.train
+    seed, n = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes
+    best_side, new_side = run / "best_policy.json", run / "validation_policy.json"
+    best = json.loads(best_side.read_text())
+    if best.get("tiebreak_eval", {}).get("episodes") != n:
+        best["tiebreak_eval"] = validate(cfg, run / "best_policy.pt", seed, n, "tie-break episodes (best)")
+        write_text(best_side, json.dumps(best, indent=2, default=str))
+    new = validate(cfg, run / "validation_policy.pt", seed, n, "tie-break episodes (new)")
+    old = best["tiebreak_eval"]
+    replaced = new["success_rate"] > old["success_rate"]
+    if replaced:
+        with replacing(run / "best_policy.pt") as tmp:
+            shutil.copyfile(run / "validation_policy.pt", tmp)
+        write_text(best_side, json.dumps({**json.loads(new_side.read_text()), "eval": res, "tiebreak_eval": new},
+                                         indent=2, default=str))
+    new_step = json.loads(new_side.read_text())["step"]
+    log.info(f"[eval] tie at {res['success_rate']:.0%}: on {n} further validation episodes step {new_step} "
+             f"{new['success_rate']:.0%} against step {best['step']} {old['success_rate']:.0%}; best_policy is step "
+             f"{new_step if replaced else best['step']}")
+    return {"step": new_step, "best_step": best["step"], "episodes": n, "seed": seed,
+            "best_success_rate": old["success_rate"], "new_success_rate": new["success_rate"],
+            "best_mean_speed_mps": old["mean_speed_mps"], "new_mean_speed_mps": new["mean_speed_mps"],
+            "replaced": replaced}
 
 
 def _new_stats(seed: int, episode: int) -> dict:
@@ -303,9 +342,10 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         log.info(f"[train] resumed {run} at step {step} (episode {collector.episode}) from {ck.name}")
     metrics = CsvLog(run / "metrics.csv", METRICS)
     evals = CsvLog(run / "evals.csv", EVALS)
+    ties = CsvLog(run / "tiebreaks.csv", TIEBREAKS)
     if resume:  # rows written after the checkpoint are collected again: drop them
         dropped = metrics.keep(lambda r: int(r["episode"]) < collector.episode)
-        dropped += evals.keep(lambda r: int(r["step"]) <= step)
+        dropped += evals.keep(lambda r: int(r["step"]) <= step) + ties.keep(lambda r: int(r["step"]) <= step)
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
     progress = Progress(tc.total_steps, "train steps", every_s=5.0, done=step)
@@ -372,6 +412,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                         best = res["success_rate"]
                         save_policy(run / "best_policy.pt", agent, tc.method, cfg,
                                     {"step": step, "eval": res, "seed": tc.seed})
+                    elif res["success_rate"] == best > 0 and tc.tiebreak_episodes:
+                        ties.write(break_tie(cfg, run, res))
                     if res["success_rate"] >= tc.stop_at_success:
                         log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
                         break
