@@ -169,40 +169,52 @@ def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
         env.close()
 
 
-def test_a_tie_at_the_best_validation_is_decided_on_further_validation_seeds(vanilla_run, tmp_path):
-    """The shipped (trained) policy against an untrained one, both tied on the periodic validation:
-    the further episodes pick the trained one whichever came first, and a second tie keeps the earlier."""
+def test_tied_validations_are_decided_on_further_validation_seeds(vanilla_run, tmp_path):
+    """The shipped (trained) policy and an untrained one, tied on the periodic validation: the further
+    episodes pick the trained one whether it came first or later, and the earlier of equal ones."""
     from latent_mpc.harness.compare import default_policy
-    from latent_mpc.harness.train import break_tie
+    from latent_mpc.harness.train import break_ties
 
     trained, untrained = default_policy("vanilla-rl"), vanilla_run / "best_policy.pt"
     cfg = tiny(**{"env.episode.max_steps": 500, "train.tiebreak_episodes": 2})
     cfg = policy_config(training_config(cfg), "vanilla-rl", trained)
-    run = tmp_path / "run"
-    run.mkdir()
 
-    def place(src, name, step):
-        shutil.copyfile(src, run / f"{name}.pt")
-        (run / f"{name}.json").write_text(json.dumps({"method": "vanilla-rl", "step": step, "seed": 0}))
+    def tie(name, *entrants):
+        run = tmp_path / name
+        (run / "tied").mkdir(parents=True)
+        for k, src in enumerate(entrants):
+            dst = run / "best_policy.pt" if k == 0 else run / "tied" / f"step_{10 * (k + 1):09d}.pt"
+            shutil.copyfile(src, dst)
+            dst.with_suffix(".json").write_text(json.dumps({"method": "vanilla-rl", "step": 10 * (k + 1),
+                                                            "eval": {"success_rate": 0.5}}))
+        return run, break_ties(cfg, run, 100)
 
-    place(untrained, "best_policy", 10)
-    place(trained, "validation_policy", 20)
-    row = break_tie(cfg, run, {"success_rate": 0.5})
-    assert row["replaced"] and row["step"] == 20 and row["best_step"] == 10 and row["episodes"] == 2
-    assert row["new_success_rate"] > row["best_success_rate"] and row["seed"] == cfg.train.eval_seed + 1
+    run, rows = tie("later", untrained, trained, trained)
+    assert [r["step"] for r in rows] == [10, 20, 30] and [r["selected"] for r in rows] == [False, True, False]
+    assert rows[1]["success_rate"] == rows[2]["success_rate"] > rows[0]["success_rate"]
+    assert all(r["episodes"] == 2 and r["seed"] == cfg.train.eval_seed + 1 and r["round"] == 100 for r in rows)
     assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
     side = json.loads((run / "best_policy.json").read_text())
-    assert side["step"] == 20 and side["eval"] == {"success_rate": 0.5}
-    assert side["tiebreak_eval"]["success_rate"] == row["new_success_rate"]
+    assert side["step"] == 20 and side["tiebreak_eval"]["success_rate"] == rows[1]["success_rate"]
 
-    place(trained, "validation_policy", 30)  # the same policy again: equal on the further episodes
-    row = break_tie(cfg, run, {"success_rate": 0.5})
-    assert not row["replaced"] and row["new_success_rate"] == row["best_success_rate"]
-    place(untrained, "validation_policy", 40)
-    row = break_tie(cfg, run, {"success_rate": 0.5})
-    assert not row["replaced"] and row["best_step"] == 20
-    assert json.loads((run / "best_policy.json").read_text())["step"] == 20
+    run, rows = tie("earlier", trained, untrained)
+    assert [r["selected"] for r in rows] == [True, False]
     assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
+    assert json.loads((run / "best_policy.json").read_text())["step"] == 10
+
+
+def test_a_run_with_tied_validations_breaks_the_tie_at_its_end(tmp_path):
+    """A 10 m goal: every validation succeeds, so the later ones tie the first and are decided at the end."""
+    import pandas as pd
+
+    run = train(tiny("ours", **{"env.episode.goal_distance_m": 10.0, "train.eval_every": 40,
+                                "train.tiebreak_episodes": 1}), tmp_path / "ties")
+    evals, ties = pd.read_csv(run / "evals.csv"), pd.read_csv(run / "tiebreaks.csv")
+    assert (evals.success_rate == 1.0).all() and len(evals) == 4
+    assert list(ties.step) == list(evals.step) and ties.selected.sum() == 1 and (ties["round"] == 160).all()
+    assert (ties.episodes == 1).all() and (ties.seed == 100_001).all() and not (run / "tied").exists()
+    side = json.loads((run / "best_policy.json").read_text())
+    assert side["step"] == int(ties.step[ties.selected].iloc[0]) and side["tiebreak_eval"]["episodes"] == 1
 
 
 def test_a_held_decision_is_one_transition_and_evaluation_holds_it_too(tmp_path):

@@ -13,8 +13,9 @@ continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
-(the best validation so far; a tie is broken on ``train.tiebreak_episodes`` further validation seeds,
-one row per tie in tiebreaks.csv), validation_policy.pt (the one last validated); with
+(the best validation; validations that tie it wait in tied/ and, at the end, all face
+``train.tiebreak_episodes`` further validation seeds: tiebreaks.csv), validation_policy.pt (the one last
+validated); with
 ``sac.actor_ema`` these hold the averaged actor and online_policy.pt the online one at the end.
 """
 
@@ -87,8 +88,8 @@ METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision"
            "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
 EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
          "mean_speed_mps", "mean_return"]
-TIEBREAKS = ["step", "best_step", "episodes", "seed", "best_success_rate", "new_success_rate", "best_mean_speed_mps",
-             "new_mean_speed_mps", "replaced"]
+TIEBREAKS = ["round", "step", "episodes", "seed", "validation_success_rate", "success_rate", "collision_rate",
+             "mean_speed_mps", "selected"]
 
 
 def validate(cfg: Config, policy: Path, seed: int, episodes: int, label: str = "validation episodes") -> dict:
@@ -114,36 +115,43 @@ def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
     return validate(cfg, path, tc.eval_seed, tc.eval_episodes)
 
 
-def break_tie(cfg: Config, run: Path, res: dict) -> dict:
-    """``run/validation_policy.pt``, whose validation ``res`` tied ``run/best_policy.pt``'s success rate,
-    and best_policy face ``train.tiebreak_episodes`` further validation seeds (those after the periodic
-    ones); the new policy replaces best_policy only with a higher success rate there, so a tie is decided
-    by more validation data instead of by which came first. Table I's seeds are never involved. The
-    incumbent's tie-break result is kept in its sidecar (a later tie evaluates only the newcomer);
-    returns the tiebreaks.csv row."""
+def keep_tied(run: Path, res: dict) -> None:
+    """Keep ``run/validation_policy.pt``, whose validation ``res`` tied best_policy's success rate, in
+    ``run/tied/`` for the tie-break at the end of the run."""
+    side = json.loads((run / "validation_policy.json").read_text())
+    dst = run / "tied" / f"step_{side['step']:09d}.pt"
+    dst.parent.mkdir(exist_ok=True)
+    with replacing(dst) as tmp:
+        shutil.copyfile(run / "validation_policy.pt", tmp)
+    write_text(dst.with_suffix(".json"), json.dumps({**side, "eval": res}, indent=2, default=str))
+
+
+def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
+    """best_policy.pt and the later validations that tied its success rate (``run/tied/``) face
+    ``train.tiebreak_episodes`` further validation seeds (those after the periodic ones): the highest
+    success there becomes best_policy, the earliest of equals, so a tie is decided by more validation
+    data instead of by which came first; Table I's seeds are never involved. Run once, at the end of
+    training, so ties a later validation beats cost nothing. Returns tiebreaks.csv's rows."""
     tc = cfg.train
-    seed, n = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes
-    best_side, new_side = run / "best_policy.json", run / "validation_policy.json"
-    best = json.loads(best_side.read_text())
-    if best.get("tiebreak_eval", {}).get("episodes") != n:
-        best["tiebreak_eval"] = validate(cfg, run / "best_policy.pt", seed, n, "tie-break episodes (best)")
-        write_text(best_side, json.dumps(best, indent=2, default=str))
-    new = validate(cfg, run / "validation_policy.pt", seed, n, "tie-break episodes (new)")
-    old = best["tiebreak_eval"]
-    replaced = new["success_rate"] > old["success_rate"]
-    if replaced:
+    seed, n, tied = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes, run / "tied"
+    entrants = [run / "best_policy.pt", *sorted(tied.glob("step_*.pt"))]
+    sides = [json.loads(p.with_suffix(".json").read_text()) for p in entrants]
+    results = [validate(cfg, p, seed, n, f"tie-break episodes ({i + 1}/{len(entrants)})")
+               for i, p in enumerate(entrants)]
+    win = max(range(len(entrants)), key=lambda i: (results[i]["success_rate"], -i))
+    if win:
         with replacing(run / "best_policy.pt") as tmp:
-            shutil.copyfile(run / "validation_policy.pt", tmp)
-        write_text(best_side, json.dumps({**json.loads(new_side.read_text()), "eval": res, "tiebreak_eval": new},
-                                         indent=2, default=str))
-    new_step = json.loads(new_side.read_text())["step"]
-    log.info(f"[eval] tie at {res['success_rate']:.0%}: on {n} further validation episodes step {new_step} "
-             f"{new['success_rate']:.0%} against step {best['step']} {old['success_rate']:.0%}; best_policy is step "
-             f"{new_step if replaced else best['step']}")
-    return {"step": new_step, "best_step": best["step"], "episodes": n, "seed": seed,
-            "best_success_rate": old["success_rate"], "new_success_rate": new["success_rate"],
-            "best_mean_speed_mps": old["mean_speed_mps"], "new_mean_speed_mps": new["mean_speed_mps"],
-            "replaced": replaced}
+            shutil.copyfile(entrants[win], tmp)
+    write_text(run / "best_policy.json", json.dumps({**sides[win], "tiebreak_eval": results[win]}, indent=2,
+                                                    default=str))
+    log.info(f"[eval] {len(entrants)} policies tied at {sides[0]['eval']['success_rate']:.0%} on validation; on "
+             f"{n} further validation episodes: " + ", ".join(f"step {d['step']} {r['success_rate']:.0%}"
+                                                              for d, r in zip(sides, results))
+             + f"; best_policy is step {sides[win]['step']}")
+    return [{"round": round_step, "step": d["step"], "episodes": n, "seed": seed,
+             "validation_success_rate": d["eval"]["success_rate"], "success_rate": r["success_rate"],
+             "collision_rate": r["collision_rate"], "mean_speed_mps": r["mean_speed_mps"], "selected": i == win}
+            for i, (d, r) in enumerate(zip(sides, results))]
 
 
 def _new_stats(seed: int, episode: int) -> dict:
@@ -345,7 +353,13 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     ties = CsvLog(run / "tiebreaks.csv", TIEBREAKS)
     if resume:  # rows written after the checkpoint are collected again: drop them
         dropped = metrics.keep(lambda r: int(r["episode"]) < collector.episode)
-        dropped += evals.keep(lambda r: int(r["step"]) <= step) + ties.keep(lambda r: int(r["step"]) <= step)
+        dropped += evals.keep(lambda r: int(r["step"]) <= step)
+        tied = run / "tied"  # a tie-break round in progress at this step is run again
+        dropped += ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not tied.exists()))
+        for p in tied.glob("step_*.pt"):  # ties found after the checkpoint are found again
+            if int(p.stem[5:]) > step:
+                p.unlink()
+                p.with_suffix(".json").unlink()
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
     progress = Progress(tc.total_steps, "train steps", every_s=5.0, done=step)
@@ -412,8 +426,9 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                         best = res["success_rate"]
                         save_policy(run / "best_policy.pt", agent, tc.method, cfg,
                                     {"step": step, "eval": res, "seed": tc.seed})
+                        shutil.rmtree(run / "tied", ignore_errors=True)
                     elif res["success_rate"] == best > 0 and tc.tiebreak_episodes:
-                        ties.write(break_tie(cfg, run, res))
+                        keep_tied(run, res)
                     if res["success_rate"] >= tc.stop_at_success:
                         log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
                         break
@@ -430,6 +445,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
             _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
                         best, tc.keep_checkpoints)
+        if (run / "tied").exists():
+            stopping.checkpoint()  # a SIGTERM stops before the tie-break; a resume runs it
+            for row in break_ties(cfg, run, step):
+                ties.write(row)
+            shutil.rmtree(run / "tied")
         save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                                  "wall_s": time.perf_counter() - t_start})
         if cfg.sac.actor_ema:
