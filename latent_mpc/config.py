@@ -509,10 +509,10 @@ class TrainConfig:
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
     eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy) [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
-    tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which an "
-                                    "evaluation that ties best_policy's success rate (above 0) competes with it; "
-                                    "the higher success there is best_policy, the earlier one on a second tie; "
-                                    "0: the earlier one always [-]")
+    tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which the "
+                                    "evaluations tied at the best success rate (above 0) compete once, at the end "
+                                    "of the run: the highest success there is best_policy, the earliest of equals; "
+                                    "0: the earliest always [-]")
     checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
     keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
     threads: int = F(1, "torch intra-op threads of the learner; it updates while the workers step, so on 2 cores a "

@@ -14,9 +14,9 @@ continues exactly as an uninterrupted one would.
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
 (the best validation; validations that tie it wait in tied/ and, at the end, all face
-``train.tiebreak_episodes`` further validation seeds: tiebreaks.csv), validation_policy.pt (the one last
-validated); with
-``sac.actor_ema`` these hold the averaged actor and online_policy.pt the online one at the end.
+``train.tiebreak_episodes`` further validation seeds: tiebreaks.csv), validation_policy.pt (the one
+last validated); with ``sac.actor_ema`` these hold the averaged actor and online_policy.pt the online
+one at the end.
 """
 
 from __future__ import annotations
