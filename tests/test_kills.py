@@ -80,6 +80,34 @@ def test_train_killed_with_sigkill_resumes_exactly(tmp_path, method, workers):
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
+def test_a_tie_break_killed_between_its_writes_decides_the_same_on_resume(tmp_path):
+    """A 10 m goal makes every validation succeed, so the run ends in a tie-break. SIGKILL inside its
+    last write (best_policy's sidecar, after best_policy.pt), then --resume: the tie-break runs again and
+    leaves the same best_policy (file and sidecar) and tiebreaks.csv as an uninterrupted run."""
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    args = [*TRAIN, "--method", "ours", "--train.total-steps", "200", "--train.eval-every", "50",
+            "--train.eval-episodes", "1", "--episode.goal-distance-m", "10", "--train.tiebreak-episodes", "2"]
+    uninterrupted = _cli("train", *args, "--out", str(ref))
+    assert uninterrupted.wait(timeout=600) == 0, uninterrupted.stdout.read()
+    proc = _cli("train", *args, "--out", str(run), env={PAUSE_ENV: "best_policy.json@2"})  # the tie-break's
+    _wait_for(lambda: (run / "best_policy.json.paused").exists(), proc, timeout_s=600)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (run / "policy.pt").exists() and len(pd.read_csv(run / "tiebreaks.csv")) == 0
+    res = _cli("train", "--resume", str(run))
+    out, _ = res.communicate(timeout=600)
+    assert res.returncode == 0, out
+    ties, ties_ref = (pd.read_csv(d / "tiebreaks.csv") for d in (run, ref))
+    assert len(ties_ref) == 4 and ties_ref.selected.sum() == 1
+    pd.testing.assert_frame_equal(ties, ties_ref)
+    side, side_ref = (json.loads((d / "best_policy.json").read_text()) for d in (run, ref))
+    for d in (side, side_ref):
+        del d["eval"]["wall_s"]  # timing
+    assert side == side_ref and hashlib.sha256((run / "best_policy.pt").read_bytes()).hexdigest() == side["sha256"]
+    assert not (run / "tied").exists()
+
+
 def _policy_writer(path: Path, version: int) -> str:
     return (f"import torch; from latent_mpc.atomic import replacing, write_text\n"
             f"import hashlib, json, pathlib\n"

@@ -182,8 +182,8 @@ def test_tied_validations_are_decided_on_further_validation_seeds(vanilla_run, t
     def tie(name, *entrants):
         run = tmp_path / name
         (run / "tied").mkdir(parents=True)
-        for k, src in enumerate(entrants):
-            dst = run / "best_policy.pt" if k == 0 else run / "tied" / f"step_{10 * (k + 1):09d}.pt"
+        for k, src in enumerate(entrants):  # the first is the incumbent, which the first tie copied there
+            dst = run / "tied" / f"step_{10 * (k + 1):09d}.pt"
             shutil.copyfile(src, dst)
             dst.with_suffix(".json").write_text(json.dumps({"method": "vanilla-rl", "step": 10 * (k + 1),
                                                             "eval": {"success_rate": 0.5}}))
@@ -196,6 +196,11 @@ def test_tied_validations_are_decided_on_further_validation_seeds(vanilla_run, t
     assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
     side = json.loads((run / "best_policy.json").read_text())
     assert side["step"] == 20 and side["tiebreak_eval"]["success_rate"] == rows[1]["success_rate"]
+    # killed after best_policy.pt was replaced and before its sidecar: the rerun reads only tied/ and agrees
+    (run / "best_policy.json").write_text((run / "tied" / f"step_{10:09d}.json").read_text())
+    assert break_ties(cfg, run, 100) == rows
+    assert json.loads((run / "best_policy.json").read_text()) == side
+    assert (run / "best_policy.pt").read_bytes() == trained.read_bytes()
 
     run, rows = tie("earlier", trained, untrained)
     assert [r["selected"] for r in rows] == [True, False]

@@ -115,33 +115,45 @@ def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
     return validate(cfg, path, tc.eval_seed, tc.eval_episodes)
 
 
+def tied_policies(run: Path) -> list[Path]:
+    """The policies waiting in ``run/tied/`` for the end-of-run tie-break, in step order (those whose
+    sidecar, written after the policy, is there)."""
+    return sorted(p.with_suffix(".pt") for p in (run / "tied").glob("step_*.json"))
+
+
 def keep_tied(run: Path, res: dict) -> None:
-    """Keep ``run/validation_policy.pt``, whose validation ``res`` tied best_policy's success rate, in
-    ``run/tied/`` for the tie-break at the end of the run."""
-    side = json.loads((run / "validation_policy.json").read_text())
-    dst = run / "tied" / f"step_{side['step']:09d}.pt"
-    dst.parent.mkdir(exist_ok=True)
-    with replacing(dst) as tmp:
-        shutil.copyfile(run / "validation_policy.pt", tmp)
-    write_text(dst.with_suffix(".json"), json.dumps({**side, "eval": res}, indent=2, default=str))
+    """Copy ``run/validation_policy.pt``, whose validation ``res`` tied best_policy's success rate, into
+    ``run/tied/`` for the tie-break at the end of the run; the first tie copies best_policy there too, so
+    the tie-break reads only files that do not change and a killed one decides the same when rerun."""
+
+    def keep(src: Path, side: dict) -> None:
+        dst = run / "tied" / f"step_{side['step']:09d}.pt"
+        dst.parent.mkdir(exist_ok=True)
+        with replacing(dst) as tmp:
+            shutil.copyfile(src, tmp)
+        write_text(dst.with_suffix(".json"), json.dumps(side, indent=2, default=str))
+
+    best = json.loads((run / "best_policy.json").read_text())
+    if not (run / "tied" / f"step_{best['step']:09d}.json").exists():
+        keep(run / "best_policy.pt", best)
+    keep(run / "validation_policy.pt", {**json.loads((run / "validation_policy.json").read_text()), "eval": res})
 
 
 def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
-    """best_policy.pt and the later validations that tied its success rate (``run/tied/``) face
-    ``train.tiebreak_episodes`` further validation seeds (those after the periodic ones): the highest
+    """The policies in ``run/tied/`` (best_policy and the later validations that tied its success rate)
+    face ``train.tiebreak_episodes`` further validation seeds (those after the periodic ones): the highest
     success there becomes best_policy, the earliest of equals, so a tie is decided by more validation
     data instead of by which came first; Table I's seeds are never involved. Run once, at the end of
     training, so ties a later validation beats cost nothing. Returns tiebreaks.csv's rows."""
     tc = cfg.train
-    seed, n, tied = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes, run / "tied"
-    entrants = [run / "best_policy.pt", *sorted(tied.glob("step_*.pt"))]
+    seed, n = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes
+    entrants = tied_policies(run)
     sides = [json.loads(p.with_suffix(".json").read_text()) for p in entrants]
     results = [validate(cfg, p, seed, n, f"tie-break episodes ({i + 1}/{len(entrants)})")
                for i, p in enumerate(entrants)]
     win = max(range(len(entrants)), key=lambda i: (results[i]["success_rate"], -i))
-    if win:
-        with replacing(run / "best_policy.pt") as tmp:
-            shutil.copyfile(entrants[win], tmp)
+    with replacing(run / "best_policy.pt") as tmp:
+        shutil.copyfile(entrants[win], tmp)
     write_text(run / "best_policy.json", json.dumps({**sides[win], "tiebreak_eval": results[win]}, indent=2,
                                                     default=str))
     log.info(f"[eval] {len(entrants)} policies tied at {sides[0]['eval']['success_rate']:.0%} on validation; on "
@@ -354,12 +366,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     if resume:  # rows written after the checkpoint are collected again: drop them
         dropped = metrics.keep(lambda r: int(r["episode"]) < collector.episode)
         dropped += evals.keep(lambda r: int(r["step"]) <= step)
-        tied = run / "tied"  # a tie-break round in progress at this step is run again
-        dropped += ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not tied.exists()))
-        for p in tied.glob("step_*.pt"):  # ties found after the checkpoint are found again
+        for p in (run / "tied").glob("step_*"):  # ties found after the checkpoint are found again
             if int(p.stem[5:]) > step:
                 p.unlink()
-                p.with_suffix(".json").unlink()
+        pending = bool(tied_policies(run))  # a tie-break round cut off at this step is run again
+        dropped += ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not pending))
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
     progress = Progress(tc.total_steps, "train steps", every_s=5.0, done=step)
@@ -445,11 +456,11 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
             _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
                         best, tc.keep_checkpoints)
-        if (run / "tied").exists():
+        if tied_policies(run):
             stopping.checkpoint()  # a SIGTERM stops before the tie-break; a resume runs it
             for row in break_ties(cfg, run, step):
                 ties.write(row)
-            shutil.rmtree(run / "tied")
+        shutil.rmtree(run / "tied", ignore_errors=True)
         save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                                  "wall_s": time.perf_counter() - t_start})
         if cfg.sac.actor_ema:
