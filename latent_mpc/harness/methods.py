@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -122,28 +123,31 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
     return path
 
 
+def copy_policy(src: Path, dst: Path, side: dict) -> Path:
+    """Atomically copy the policy file ``src`` to ``dst``, then write ``side`` as its sidecar JSON (so a
+    sidecar only ever describes a complete file)."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with replacing(dst) as tmp:
+        shutil.copy(src, tmp)
+    write_text(dst.with_suffix(".json"), json.dumps(side, indent=2, default=str))
+    return dst
+
+
 def ship_policy(run: str | Path, which: str = "policy") -> Path:
     """Copy ``run/<which>.pt`` to ``policies/<method>.pt`` with a JSON of how it was made."""
-    import shutil
-
     from latent_mpc.harness.rundir import REPO
 
     run = Path(run)
     src = run / f"{which}.pt"
     blob = torch.load(src, weights_only=False)
-    dst = REPO / "policies" / f"{blob['method']}.pt"
-    dst.parent.mkdir(exist_ok=True)
-    with replacing(dst) as tmp:
-        shutil.copy(src, tmp)
     info = json.loads((run / "run.json").read_text())
     evals = (run / "evals.csv").read_text() if (run / "evals.csv").exists() else ""
-    side = {"sha256": hashlib.sha256(dst.read_bytes()).hexdigest(), "method": blob["method"], "source_run": str(run),
+    side = {"sha256": hashlib.sha256(src.read_bytes()).hexdigest(), "method": blob["method"], "source_run": str(run),
             "source_file": src.name, "command": info.get("command"), "seed": info.get("seed"),
             "git_revision": info.get("git_revision"), "packages": info.get("packages"),
             "training": json.loads(src.with_suffix(".json").read_text()),
             "evals_csv": evals, "config": json.loads((run / "config.json").read_text())}
-    write_text(dst.with_suffix(".json"), json.dumps(side, indent=2, default=str))
-    return dst
+    return copy_policy(src, REPO / "policies" / f"{blob['method']}.pt", side)
 
 
 def _read_policy(path: Path, method: str) -> dict:

@@ -35,10 +35,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from latent_mpc.atomic import replacing, write_text
+from latent_mpc.atomic import replacing
 from latent_mpc.config import Config, replace_path, training_config
 from latent_mpc.harness.episodes import rates
-from latent_mpc.harness.methods import USES_ORACLE, method_env, save_policy
+from latent_mpc.harness.methods import USES_ORACLE, copy_policy, method_env, save_policy
 from latent_mpc.harness import stopping
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
@@ -125,18 +125,12 @@ def keep_tied(run: Path, res: dict) -> None:
     """Copy ``run/validation_policy.pt``, whose validation ``res`` tied best_policy's success rate, into
     ``run/tied/`` for the tie-break at the end of the run; the first tie copies best_policy there too, so
     the tie-break reads only files that do not change and a killed one decides the same when rerun."""
-
-    def keep(src: Path, side: dict) -> None:
-        dst = run / "tied" / f"step_{side['step']:09d}.pt"
-        dst.parent.mkdir(exist_ok=True)
-        with replacing(dst) as tmp:
-            shutil.copyfile(src, tmp)
-        write_text(dst.with_suffix(".json"), json.dumps(side, indent=2, default=str))
-
+    slot = lambda side: run / "tied" / f"step_{side['step']:09d}.pt"  # noqa: E731
     best = json.loads((run / "best_policy.json").read_text())
-    if not (run / "tied" / f"step_{best['step']:09d}.json").exists():
-        keep(run / "best_policy.pt", best)
-    keep(run / "validation_policy.pt", {**json.loads((run / "validation_policy.json").read_text()), "eval": res})
+    if not slot(best).with_suffix(".json").exists():
+        copy_policy(run / "best_policy.pt", slot(best), best)
+    new = {**json.loads((run / "validation_policy.json").read_text()), "eval": res}
+    copy_policy(run / "validation_policy.pt", slot(new), new)
 
 
 def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
@@ -152,10 +146,7 @@ def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
     results = [validate(cfg, p, seed, n, f"tie-break episodes ({i + 1}/{len(entrants)})")
                for i, p in enumerate(entrants)]
     win = max(range(len(entrants)), key=lambda i: (results[i]["success_rate"], -i))
-    with replacing(run / "best_policy.pt") as tmp:
-        shutil.copyfile(entrants[win], tmp)
-    write_text(run / "best_policy.json", json.dumps({**sides[win], "tiebreak_eval": results[win]}, indent=2,
-                                                    default=str))
+    copy_policy(entrants[win], run / "best_policy.pt", {**sides[win], "tiebreak_eval": results[win]})
     log.info(f"[eval] {len(entrants)} policies tied at {sides[0]['eval']['success_rate']:.0%} on validation; on "
              f"{n} further validation episodes: " + ", ".join(f"step {d['step']} {r['success_rate']:.0%}"
                                                               for d, r in zip(sides, results))
