@@ -181,6 +181,45 @@ def stable_curve_odds(p: float, episodes: int, evaluations: int, tol_pts: float 
     return float(np.sum(pmf * cdf[within] ** (evaluations - 1)))
 
 
+#: The learning issue's bar on k training seeds' Table I evaluations (simplified traffic, 100 trials each).
+BAR = {"seed_success_min_pct": 85.0, "success_min_pct": 90.0, "collision_max_pct": 10.0, "timeout_max_pct": 2.0,
+       "speed_min_mps": 7.5, "curve_drop_max_pts": 10.0}
+
+
+def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int = 3) -> pd.DataFrame:
+    """Every k-seed subset of a study's ours runs checked against the learning issue's bar (``BAR``) with
+    their ``which`` (selected | final) policies: each seed >= 85 % success, the means >= 90 % success, <= 10 %
+    collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best.
+    One row per subset, a column per part and ``passes``; how often a study's seed draws meet the bar, so a
+    pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
+    from itertools import combinations
+
+    summary = study_summary(study)
+    if not len(summary):
+        return pd.DataFrame()
+    runs = summary[(summary.method == "ours") & ~summary.run.str.endswith(" mean")].set_index("run")
+    col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
+    drop = {name: 100 * (ev.success_rate.max() - ev.success_rate.iloc[-1])
+            for name, ev in ((n, train_metrics(p)[1]) for n, p in train_runs(study).items()) if name in runs.index}
+    rows = []
+    for names in combinations(sorted(runs.index), k):
+        t = runs.loc[list(names)]
+        row = {"seeds": " ".join(n.rsplit("-s", 1)[1] for n in names),
+               "success_pct": t[col["success_pct"]].mean(), "min_success_pct": t[col["success_pct"]].min(),
+               "collision_pct": t[col["collision_pct"]].mean(), "timeout_pct": t[col["timeout_pct"]].mean(),
+               "speed_mps": t[col["mean_speed_mps"]].mean(), "max_curve_drop_pts": max(drop[n] for n in names)}
+        row.update(seeds_ok=row["min_success_pct"] >= BAR["seed_success_min_pct"],
+                   mean_ok=row["success_pct"] >= BAR["success_min_pct"],
+                   collision_ok=row["collision_pct"] <= BAR["collision_max_pct"],
+                   timeout_ok=row["timeout_pct"] <= BAR["timeout_max_pct"],
+                   speed_ok=row["speed_mps"] >= BAR["speed_min_mps"],
+                   curves_ok=row["max_curve_drop_pts"] <= BAR["curve_drop_max_pts"] + 1e-9)
+        row["passes"] = all(row[c] for c in ("seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok",
+                                             "curves_ok"))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def table(run: Path) -> pd.DataFrame:
     """table.csv of a compare / noise / transfer run."""
     return pd.read_csv(Path(run) / "table.csv")

@@ -116,6 +116,38 @@ def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch
     assert list(runs.validation_vs_table1("vanilla-rl").table1_collision_pct) == [60]
 
 
+def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path, monkeypatch):
+    """Four ours runs, each failing at most one part of the bar: every 3-seed subset is checked, and only the
+    triple without a failing seed or mean passes."""
+    from analysis import runs
+
+    monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
+    monkeypatch.setattr(runs, "RESULTS_DIR", tmp_path)
+    table = "method,success_pct,collision_pct,timeout_pct,mean_speed_mps,converged_pct\nours,{},{},{},{},100\n"
+    # seed: (curve, final Table I success, collisions, time-outs, speed)
+    seeds = {0: ("0.5\n0.9\n0.85\n", 95, 5, 0, 7.6), 1: ("0.9\n0.85\n0.95\n", 92, 8, 0, 7.7),
+             2: ("0.95\n0.9\n0.8\n", 94, 6, 0, 7.9),    # its curve ends 15 points under its best
+             3: ("0.7\n0.8\n0.9\n", 88, 6, 9, 7.2)}     # slow and times out: fails the means it joins
+    for s, (curve, success, coll, timeout, speed) in seeds.items():
+        run = tmp_path / "st" / f"ours-s{s}"
+        (run / "table1-policy").mkdir(parents=True)
+        (run / "metrics.csv").write_text("step,success,collision,timeout,off_road\n1,False,False,False,False\n")
+        steps = (5000, 10000, 15000)
+        (run / "evals.csv").write_text("step,success_rate\n" + "".join(
+            f"{st},{v}\n" for st, v in zip(steps, curve.split())))
+        (run / "table1-policy" / "table.csv").write_text(table.format(success, coll, timeout, speed))
+    df = runs.bar_subsets("st", "final").set_index("seeds")
+    assert list(df.index) == ["0 1 2", "0 1 3", "0 2 3", "1 2 3"]
+    assert list(df.passes) == [False, False, False, False]
+    assert not df.loc["0 1 2", "curves_ok"] and df.loc["0 1 2", "max_curve_drop_pts"] == pytest.approx(15)
+    assert df.loc["0 1 2"].drop(["curves_ok", "passes"])[lambda r: r.index.str.endswith("_ok")].all()
+    assert not df.loc["0 1 3", "timeout_ok"] and df.loc["0 1 3", "speed_mps"] == pytest.approx(7.5)
+    assert df.loc["0 1 3", "speed_ok"] and df.loc["0 1 3", "curves_ok"]
+    monkeypatch.setattr(runs, "BAR", {**runs.BAR, "curve_drop_max_pts": 15.0})  # a looser curve part
+    assert list(runs.bar_subsets("st", "final").passes) == [True, False, False, False]
+    assert runs.bar_subsets("none").empty
+
+
 def test_stable_curve_odds_is_exact_against_sampling():
     from analysis import runs
 
