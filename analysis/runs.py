@@ -194,9 +194,12 @@ def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int =
     pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
     from itertools import combinations
 
+    parts = ["seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok", "curves_ok"]
+    columns = ["seeds", "success_pct", "min_success_pct", "collision_pct", "timeout_pct", "speed_mps",
+               "max_curve_drop_pts", *parts, "passes"]
     summary = study_summary(study)
     if not len(summary):
-        return pd.DataFrame()
+        return pd.DataFrame(columns=columns)
     runs = summary[(summary.method == "ours") & ~summary.run.str.endswith(" mean")].set_index("run")
     col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
     drop = {name: 100 * (ev.success_rate.max() - ev.success_rate.iloc[-1])
@@ -214,10 +217,9 @@ def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int =
                    timeout_ok=row["timeout_pct"] <= BAR["timeout_max_pct"],
                    speed_ok=row["speed_mps"] >= BAR["speed_min_mps"],
                    curves_ok=row["max_curve_drop_pts"] <= BAR["curve_drop_max_pts"] + 1e-9)
-        row["passes"] = all(row[c] for c in ("seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok",
-                                             "curves_ok"))
+        row["passes"] = all(row[c] for c in parts)
         rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=columns)
 
 
 def table(run: Path) -> pd.DataFrame:

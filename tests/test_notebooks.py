@@ -145,7 +145,7 @@ def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path,
     assert df.loc["0 1 3", "speed_ok"] and df.loc["0 1 3", "curves_ok"]
     monkeypatch.setattr(runs, "BAR", {**runs.BAR, "curve_drop_max_pts": 15.0})  # a looser curve part
     assert list(runs.bar_subsets("st", "final").passes) == [True, False, False, False]
-    assert runs.bar_subsets("none").empty
+    assert runs.bar_subsets("none").empty and "passes" in runs.bar_subsets("none")
 
 
 def test_stable_curve_odds_is_exact_against_sampling():
