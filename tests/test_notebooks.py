@@ -117,8 +117,9 @@ def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch
 
 
 def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path, monkeypatch):
-    """Four ours runs, each failing at most one part of the bar: every 3-seed subset is checked, and only the
-    triple without a failing seed or mean passes."""
+    """Four ours runs, two of them each failing one part of the bar (a curve; the time-outs and speed): every
+    3-seed subset is checked part by part, none passes the bar as written, and with the curve part loosened
+    the one triple whose only miss was its curve passes."""
     from analysis import runs
 
     monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
