@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from itertools import combinations
 from pathlib import Path
 
 import numpy as np
@@ -189,11 +190,9 @@ BAR = {"seed_success_min_pct": 85.0, "success_min_pct": 90.0, "collision_max_pct
 def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int = 3) -> pd.DataFrame:
     """Every k-seed subset of a study's ours runs checked against the learning issue's bar (``BAR``) with
     their ``which`` (selected | final) policies: each seed >= 85 % success, the means >= 90 % success, <= 10 %
-    collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best.
-    One row per subset, a column per part and ``passes``; how often a study's seed draws meet the bar, so a
+    collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best
+    (``study_summary``'s best and final validation: the selected checkpoint is the best one). One row per subset, a column per part and ``passes``; how often a study's seed draws meet the bar, so a
     pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
-    from itertools import combinations
-
     parts = ["seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok", "curves_ok"]
     columns = ["seeds", "success_pct", "min_success_pct", "collision_pct", "timeout_pct", "speed_mps",
                "max_curve_drop_pts", *parts, "passes"]
@@ -202,15 +201,13 @@ def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int =
         return pd.DataFrame(columns=columns)
     runs = summary[(summary.method == "ours") & ~summary.run.str.endswith(" mean")].set_index("run")
     col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
-    drop = {name: 100 * (ev.success_rate.max() - ev.success_rate.iloc[-1])
-            for name, ev in ((n, train_metrics(p)[1]) for n, p in train_runs(study).items()) if name in runs.index}
     rows = []
     for names in combinations(sorted(runs.index), k):
         t = runs.loc[list(names)]
         row = {"seeds": " ".join(n.rsplit("-s", 1)[1] for n in names),
                "success_pct": t[col["success_pct"]].mean(), "min_success_pct": t[col["success_pct"]].min(),
                "collision_pct": t[col["collision_pct"]].mean(), "timeout_pct": t[col["timeout_pct"]].mean(),
-               "speed_mps": t[col["mean_speed_mps"]].mean(), "max_curve_drop_pts": max(drop[n] for n in names)}
+               "speed_mps": t[col["mean_speed_mps"]].mean(), "max_curve_drop_pts": (t.best_pct - t.final_pct).max()}
         row.update(seeds_ok=row["min_success_pct"] >= BAR["seed_success_min_pct"],
                    mean_ok=row["success_pct"] >= BAR["success_min_pct"],
                    collision_ok=row["collision_pct"] <= BAR["collision_max_pct"],
