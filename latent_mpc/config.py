@@ -510,9 +510,12 @@ class TrainConfig:
     eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy) [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which the "
-                                    "evaluations tied at the best success rate (above 0) compete once, at the end "
-                                    "of the run: the highest success there is best_policy, the earliest of equals; "
-                                    "0: the earliest always [-]")
+                                    "finalists (validations at the best success rate, above 0, or within "
+                                    "train.finalist_margin of it) compete once, at the end of the run: the highest "
+                                    "success there is best_policy, the earliest of equals; 0: the earliest best "
+                                    "always [-]")
+    finalist_margin: float = F(0.0, "validations whose success rate is this close to the best (and above 0) join "
+                                    "the best in the end-of-run tie-break; 0: exact ties only [-]")
     checkpoint_every: int = F(5_000, "steps between checkpoints [steps]")
     keep_checkpoints: int = F(3, "rotating checkpoints kept [-]")
     threads: int = F(1, "torch intra-op threads of the learner; it updates while the workers step, so on 2 cores a "
@@ -524,6 +527,7 @@ class TrainConfig:
         _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
         _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
         _check(self.tiebreak_episodes >= 0, "train.tiebreak_episodes", "must be >= 0", self.tiebreak_episodes)
+        _check(0.0 <= self.finalist_margin < 1.0, "train.finalist_margin", "must be in [0, 1)", self.finalist_margin)
         _check(self.eval_every >= 1 and self.checkpoint_every >= 1, "train.eval_every",
                "eval_every and checkpoint_every must be >= 1", (self.eval_every, self.checkpoint_every))
 

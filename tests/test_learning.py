@@ -208,6 +208,36 @@ def test_tied_validations_are_decided_on_further_validation_seeds(vanilla_run, t
     assert json.loads((run / "best_policy.json").read_text())["step"] == 10
 
 
+def test_finalists_are_the_validations_within_the_margin_of_the_final_best(tmp_path):
+    """The validations' success rates in order, as the training loop hands them over: with a margin of
+    0.1 the finalists are those within 0.1 of the best at the end (whatever the best was when they came);
+    with 0 only the best and its exact ties; a validation that never succeeded is never one."""
+    from latent_mpc.harness.train import keep_finalist, tied_policies
+
+    def finalists(margin, rates):
+        run, best = tmp_path / f"m{margin}-{len(rates)}", -1.0
+        run.mkdir()
+        for k, rate in enumerate(rates):
+            step = 5000 * (k + 1)
+            (run / "validation_policy.pt").write_bytes(f"policy at {step}".encode())
+            (run / "validation_policy.json").write_text(json.dumps({"step": step}))
+            best = max(best, rate)
+            keep_finalist(run, {"success_rate": rate}, best, margin)
+        kept = tied_policies(run)
+        for p in kept:  # each copy is its own validation's policy, with its validation in the sidecar
+            side = json.loads(p.with_suffix(".json").read_text())
+            assert p.read_bytes() == f"policy at {side['step']}".encode() and p.name == f"step_{side['step']:09d}.pt"
+            assert side["eval"]["success_rate"] == rates[side["step"] // 5000 - 1]
+        return [int(p.stem[5:]) // 5000 for p in kept]  # 1-based validation indices
+
+    rates = [0.5, 0.8, 0.7, 0.75, 0.85, 0.9, 0.8]
+    assert finalists(0.1, rates) == [2, 5, 6, 7]  # 0.8, 0.85, 0.9, 0.8: 0.7 and 0.75 dropped by later bests
+    assert finalists(0.0, rates) == [6]
+    assert finalists(0.0, [0.6, 0.9, 0.9, 0.85, 0.9]) == [2, 3, 5]
+    assert finalists(0.1, [0.0, 0.0, 0.05]) == [3]
+    assert finalists(0.5, [0.0, 0.0]) == []
+
+
 def test_a_run_with_tied_validations_breaks_the_tie_at_its_end(tmp_path):
     """A 10 m goal: every validation succeeds, so the later ones tie the first and are decided at the end."""
     import pandas as pd
@@ -218,6 +248,7 @@ def test_a_run_with_tied_validations_breaks_the_tie_at_its_end(tmp_path):
     assert (evals.success_rate == 1.0).all() and len(evals) == 4
     assert list(ties.step) == list(evals.step) and ties.selected.sum() == 1 and (ties["round"] == 160).all()
     assert (ties.episodes == 1).all() and (ties.seed == 100_001).all() and not (run / "tied").exists()
+    assert sorted(int(p.stem[5:]) for p in (run / "finalists").glob("step_*.pt")) == list(ties.step)
     side = json.loads((run / "best_policy.json").read_text())
     assert side["step"] == int(ties.step[ties.selected].iloc[0]) and side["tiebreak_eval"]["episodes"] == 1
 

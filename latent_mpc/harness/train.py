@@ -13,8 +13,9 @@ continues exactly as an uninterrupted one would.
 
 Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
-(the best validation; validations that tie it wait in tied/ and, at the end, all face
-``train.tiebreak_episodes`` further validation seeds: tiebreaks.csv), validation_policy.pt (the one
+(the best validation; it and the validations that tie it, or come within ``train.finalist_margin`` of
+it, wait in tied/ and, at the end, face ``train.tiebreak_episodes`` further validation seeds:
+tiebreaks.csv; then in finalists/), validation_policy.pt (the one
 last validated); with ``sac.actor_ema`` these hold the averaged actor and online_policy.pt the online
 one at the end.
 """
@@ -116,29 +117,33 @@ def evaluate(cfg: Config, run: Path, agent: SACAgent, step: int) -> dict:
 
 
 def tied_policies(run: Path) -> list[Path]:
-    """The policies waiting in ``run/tied/`` for the end-of-run tie-break, in step order (those whose
+    """The finalists waiting in ``run/tied/`` for the end-of-run tie-break, in step order (those whose
     sidecar, written after the policy, is there)."""
     return sorted(p.with_suffix(".pt") for p in (run / "tied").glob("step_*.json"))
 
 
-def keep_tied(run: Path, res: dict) -> None:
-    """Copy ``run/validation_policy.pt``, whose validation ``res`` tied best_policy's success rate, into
-    ``run/tied/`` for the tie-break at the end of the run; the first tie copies best_policy there too, so
-    the tie-break reads only files that do not change and a killed one decides the same when rerun."""
-    slot = lambda side: run / "tied" / f"step_{side['step']:09d}.pt"  # noqa: E731
-    best = json.loads((run / "best_policy.json").read_text())
-    if not slot(best).with_suffix(".json").exists():
-        copy_policy(run / "best_policy.pt", slot(best), best)
-    new = {**json.loads((run / "validation_policy.json").read_text()), "eval": res}
-    copy_policy(run / "validation_policy.pt", slot(new), new)
+def keep_finalist(run: Path, res: dict, best: float, margin: float) -> None:
+    """If ``run/validation_policy.pt``'s validation ``res`` succeeded at all and is the best so far
+    (``best``, which includes it) or within ``margin`` of it, copy it into ``run/tied/``; drop the
+    finalists a new best left more than ``margin`` behind. The tie-break reads only these copies, so a
+    killed one decides the same when rerun."""
+    if not res["success_rate"] > 0 or res["success_rate"] < best - margin - 1e-9:
+        return
+    side = {**json.loads((run / "validation_policy.json").read_text()), "eval": res}
+    copy_policy(run / "validation_policy.pt", run / "tied" / f"step_{side['step']:09d}.pt", side)
+    for p in tied_policies(run):
+        if json.loads(p.with_suffix(".json").read_text())["eval"]["success_rate"] < best - margin - 1e-9:
+            p.with_suffix(".json").unlink()  # the sidecar first: a policy without one is no finalist
+            p.unlink()
 
 
 def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
-    """The policies in ``run/tied/`` (best_policy and the later validations that tied its success rate)
-    face ``train.tiebreak_episodes`` further validation seeds (those after the periodic ones): the highest
-    success there becomes best_policy, the earliest of equals, so a tie is decided by more validation
-    data instead of by which came first; Table I's seeds are never involved. Run once, at the end of
-    training, so ties a later validation beats cost nothing. Returns tiebreaks.csv's rows."""
+    """The finalists in ``run/tied/`` (best_policy and the validations that tied its success rate or came
+    within ``train.finalist_margin`` of it) face ``train.tiebreak_episodes`` further validation seeds (those
+    after the periodic ones): the highest success there becomes best_policy, the earliest of equals, so
+    the choice rests on more validation data instead of on which came first or on 20 noisy episodes;
+    Table I's seeds are never involved. Run once, at the end of training, so finalists a later validation
+    beats cost nothing. Returns tiebreaks.csv's rows."""
     tc = cfg.train
     seed, n = tc.eval_seed + tc.eval_episodes, tc.tiebreak_episodes
     entrants = tied_policies(run)
@@ -147,9 +152,9 @@ def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
                for i, p in enumerate(entrants)]
     win = max(range(len(entrants)), key=lambda i: (results[i]["success_rate"], -i))
     copy_policy(entrants[win], run / "best_policy.pt", {**sides[win], "tiebreak_eval": results[win]})
-    log.info(f"[eval] {len(entrants)} policies tied at {sides[0]['eval']['success_rate']:.0%} on validation; on "
-             f"{n} further validation episodes: " + ", ".join(f"step {d['step']} {r['success_rate']:.0%}"
-                                                              for d, r in zip(sides, results))
+    log.info(f"[eval] {len(entrants)} finalists on {n} further validation episodes: "
+             + ", ".join(f"step {d['step']} {r['success_rate']:.0%} (validation {d['eval']['success_rate']:.0%})"
+                         for d, r in zip(sides, results))
              + f"; best_policy is step {sides[win]['step']}")
     return [{"round": round_step, "step": d["step"], "episodes": n, "seed": seed,
              "validation_success_rate": d["eval"]["success_rate"], "success_rate": r["success_rate"],
@@ -360,7 +365,7 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         for p in (run / "tied").glob("step_*"):  # ties found after the checkpoint are found again
             if int(p.stem[5:]) > step:
                 p.unlink()
-        pending = bool(tied_policies(run))  # a tie-break round cut off at this step is run again
+        pending = len(tied_policies(run)) > 1  # a tie-break round cut off at this step is run again
         dropped += ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not pending))
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
@@ -428,9 +433,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                         best = res["success_rate"]
                         save_policy(run / "best_policy.pt", agent, tc.method, cfg,
                                     {"step": step, "eval": res, "seed": tc.seed})
-                        shutil.rmtree(run / "tied", ignore_errors=True)
-                    elif res["success_rate"] == best > 0 and tc.tiebreak_episodes:
-                        keep_tied(run, res)
+                    if tc.tiebreak_episodes:
+                        keep_finalist(run, res, best, tc.finalist_margin)
                     if res["success_rate"] >= tc.stop_at_success:
                         log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
                         break
@@ -447,11 +451,13 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
             _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
                         best, tc.keep_checkpoints)
-        if tied_policies(run):
+        if len(tied_policies(run)) > 1:
             stopping.checkpoint()  # a SIGTERM stops before the tie-break; a resume runs it
             for row in break_ties(cfg, run, step):
                 ties.write(row)
-        shutil.rmtree(run / "tied", ignore_errors=True)
+        shutil.rmtree(run / "finalists", ignore_errors=True)
+        if (run / "tied").exists():  # kept: the policies the tie-break compared, each with its validation
+            (run / "tied").rename(run / "finalists")
         save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
                                                                  "wall_s": time.perf_counter() - t_start})
         if cfg.sac.actor_ema:
