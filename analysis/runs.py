@@ -99,9 +99,28 @@ def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
                  for w in ("policy", "best_policy"))
 
 
+def finalist_pick(run: Path, margin: float = 0.0) -> int:
+    """The env step whose policy a run's selection would have made with ``train.finalist_margin`` =
+    ``margin`` (at most the run's own: its tiebreaks.csv holds every finalist of a smaller margin too): the
+    validations within ``margin`` of the peak, decided on the tie-break episodes where there are several, the
+    highest success there winning and the earliest of equals, as ``train`` does. With the run's own margin it
+    is best_policy's step; with 0 the rule without finalists, on the same data."""
+    ev = train_metrics(run)[1]
+    own = config(run)["train"].get("finalist_margin", 0.0)
+    if margin > own + 1e-9:
+        raise ValueError(f"{run}: margin {margin} is wider than the run's own finalist margin {own}")
+    steps = list(ev.step[ev.success_rate >= ev.success_rate.max() - margin - 1e-9])
+    if len(steps) == 1:
+        return int(steps[0])
+    ties = pd.read_csv(Path(run) / "tiebreaks.csv")
+    ties = ties[ties["round"] == ties["round"].max()].set_index("step").loc[steps]  # the run's last tie-break
+    return int(ties.success_rate.idxmax())  # the first of equals: steps are in order
+
+
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
     """One row per run of a study (``train_runs(study)``) and a mean row per method: the validation
-    curve, the best and final validation (and their sizes in episodes), and the run's Table I evaluation of its
+    curve, its peak, the selected and final validation (and their sizes in episodes; the selected one is the
+    peak unless ``train.finalist_margin`` let a finalist near it win), and the run's Table I evaluation of its
     final (``table1-policy``) and selected (``table1-best_policy``, or the final one where both were saved at the
     same step) policy. Missing evaluations are NaN, so a study still running or the CI examples summarise too."""
     rows = []
@@ -114,6 +133,7 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
             at = ev.set_index("step")
             size = at.episodes if "episodes" in at else pd.Series(np.nan, index=at.index)
             row.update(best_step=best_step, best_pct=100 * at.success_rate.get(best_step, np.nan),
+                       peak_pct=100 * ev.success_rate.max(),
                        best_episodes=size.get(best_step, np.nan), final_step=final_step,
                        final_pct=100 * ev.success_rate.iloc[-1], final_episodes=size.iloc[-1])
         for which, sub in (("final", "table1-policy"), ("selected", "table1-best_policy")):
@@ -191,7 +211,8 @@ def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int =
     """Every k-seed subset of a study's ours runs checked against the learning issue's bar (``BAR``) with
     their ``which`` (selected | final) policies: each seed >= 85 % success, the means >= 90 % success, <= 10 %
     collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best
-    (``study_summary``'s best and final validation: the selected checkpoint is the best one). One row per subset, a column per part and ``passes``; how often a study's seed draws meet the bar, so a
+    (``study_summary``'s peak and final validation). One row per subset, a column per part and ``passes``; how
+    often a study's seed draws meet the bar, so a
     pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
     parts = ["seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok", "curves_ok"]
     columns = ["seeds", "success_pct", "min_success_pct", "collision_pct", "timeout_pct", "speed_mps",
@@ -207,7 +228,7 @@ def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int =
         row = {"seeds": " ".join(n.rsplit("-s", 1)[1] for n in names),
                "success_pct": t[col["success_pct"]].mean(), "min_success_pct": t[col["success_pct"]].min(),
                "collision_pct": t[col["collision_pct"]].mean(), "timeout_pct": t[col["timeout_pct"]].mean(),
-               "speed_mps": t[col["mean_speed_mps"]].mean(), "max_curve_drop_pts": (t.best_pct - t.final_pct).max()}
+               "speed_mps": t[col["mean_speed_mps"]].mean(), "max_curve_drop_pts": (t.peak_pct - t.final_pct).max()}
         row.update(seeds_ok=row["min_success_pct"] >= BAR["seed_success_min_pct"],
                    mean_ok=row["success_pct"] >= BAR["success_min_pct"],
                    collision_ok=row["collision_pct"] <= BAR["collision_max_pct"],

@@ -116,8 +116,32 @@ def test_validation_vs_table1_counts_each_policy_file_once(tmp_path, monkeypatch
     assert list(runs.validation_vs_table1("vanilla-rl").table1_collision_pct) == [60]
 
 
+def test_finalist_pick_repeats_the_committed_runs_own_selection(monkeypatch):
+    """On every committed run trained with finalists (``final10``) and the recipe's runs with the
+    end-of-run tie-break (seeds 6-8), the pick at the run's own margin is the step of its best_policy,
+    a margin-0 pick is a peak validation, and a margin wider than the run's is refused."""
+    from analysis import runs
+
+    monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
+    checked = 0
+    for study, names in (("ablations/final10", None), ("ablations/coll300-lr1e4", ["ours-s6", "ours-s7", "ours-s8"])):
+        for name, run in runs.train_runs(study).items():
+            if names is not None and name not in names:
+                continue
+            margin = runs.config(run)["train"].get("finalist_margin", 0.0)
+            best = json.loads((run / "best_policy.json").read_text())["step"]
+            assert runs.finalist_pick(run, margin) == best, name
+            ev = runs.train_metrics(run)[1].set_index("step")
+            assert ev.success_rate[runs.finalist_pick(run, 0.0)] == ev.success_rate.max(), name
+            with pytest.raises(ValueError, match="wider"):
+                runs.finalist_pick(run, margin + 0.05)
+            checked += 1
+    assert checked >= 4
+
+
 def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path, monkeypatch):
-    """Four ours runs, two of them each failing one part of the bar (a curve; the time-outs and speed): every
+    """Four ours runs, two of them each failing one part of the bar (a curve, measured from its peak, not from the
+    finalist it selected; the time-outs and speed): every
     3-seed subset is checked part by part, none passes the bar as written, and with the curve part loosened
     the one triple whose only miss was its curve passes."""
     from analysis import runs
@@ -137,6 +161,8 @@ def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path,
         (run / "evals.csv").write_text("step,success_rate\n" + "".join(
             f"{st},{v}\n" for st, v in zip(steps, curve.split())))
         (run / "table1-policy" / "table.csv").write_text(table.format(success, coll, timeout, speed))
+    for side, step in (("policy", 15000), ("best_policy", 10000)):  # seed 2 selected a finalist under its peak
+        (tmp_path / "st" / "ours-s2" / f"{side}.json").write_text(json.dumps({"step": step}))
     df = runs.bar_subsets("st", "final").set_index("seeds")
     assert list(df.index) == ["0 1 2", "0 1 3", "0 2 3", "1 2 3"]
     assert list(df.passes) == [False, False, False, False]
