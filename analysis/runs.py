@@ -207,20 +207,23 @@ BAR = {"seed_success_min_pct": 85.0, "success_min_pct": 90.0, "collision_max_pct
        "speed_min_mps": 7.5, "curve_drop_max_pts": 10.0}
 
 
-def bar_subsets(study: str = RESULTS["train"], which: str = "selected", k: int = 3) -> pd.DataFrame:
+def bar_subsets(study: str | tuple[str, ...] = RESULTS["train"], which: str = "selected", k: int = 3) -> pd.DataFrame:
     """Every k-seed subset of a study's ours runs checked against the learning issue's bar (``BAR``) with
     their ``which`` (selected | final) policies: each seed >= 85 % success, the means >= 90 % success, <= 10 %
     collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best
     (``study_summary``'s peak and final validation). One row per subset, a column per part and ``passes``; how
-    often a study's seed draws meet the bar, so a
+    often a study's seed draws meet the bar (several studies of one setting, e.g. a recipe's seeds run in two
+    studies, pool their runs, whose names must differ), so a
     pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
     parts = ["seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok", "curves_ok"]
     columns = ["seeds", "success_pct", "min_success_pct", "collision_pct", "timeout_pct", "speed_mps",
                "max_curve_drop_pts", *parts, "passes"]
-    summary = study_summary(study)
+    summary = pd.concat([study_summary(s) for s in ((study,) if isinstance(study, str) else study)])
     if not len(summary):
         return pd.DataFrame(columns=columns)
     runs = summary[(summary.method == "ours") & ~summary.run.str.endswith(" mean")].set_index("run")
+    if runs.index.duplicated().any():
+        raise ValueError(f"runs named alike in {study}: {sorted(set(runs.index[runs.index.duplicated()]))}")
     col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
     rows = []
     for names in combinations(sorted(runs.index), k):

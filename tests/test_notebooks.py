@@ -2,6 +2,7 @@
 running anything), and each executes headless on the small example runs and draws its figures."""
 
 import json
+import shutil
 from pathlib import Path
 
 import nbformat
@@ -173,6 +174,11 @@ def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path,
     monkeypatch.setattr(runs, "BAR", {**runs.BAR, "curve_drop_max_pts": 15.0})  # a looser curve part
     assert list(runs.bar_subsets("st", "final").passes) == [True, False, False, False]
     assert runs.bar_subsets("none").empty and "passes" in runs.bar_subsets("none")
+    shutil.copytree(tmp_path / "st" / "ours-s3", tmp_path / "more" / "ours-s4")  # a second study of the setting
+    assert len(runs.bar_subsets(("st", "more"), "final")) == 10  # 5 seeds choose 3
+    shutil.copytree(tmp_path / "st" / "ours-s3", tmp_path / "more" / "ours-s3")
+    with pytest.raises(ValueError, match="ours-s3"):
+        runs.bar_subsets(("st", "more"), "final")
 
 
 def test_stable_curve_odds_is_exact_against_sampling():
