@@ -226,7 +226,8 @@ def bar_subsets(study: str | tuple[str, ...] = RESULTS["train"], which: str = "s
         raise ValueError(f"runs named alike in {study}: {sorted(set(runs.index[runs.index.duplicated()]))}")
     col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
     rows = []
-    for names in combinations(sorted(runs.index), k):
+    by_seed = lambda name: (len(name), name)  # noqa: E731  ours-s2 before ours-s10
+    for names in combinations(sorted(runs.index, key=by_seed), k):
         t = runs.loc[list(names)]
         row = {"seeds": " ".join(n.rsplit("-s", 1)[1] for n in names),
                "success_pct": t[col["success_pct"]].mean(), "min_success_pct": t[col["success_pct"]].min(),
