@@ -213,17 +213,21 @@ def bar_subsets(study: str | tuple[str, ...] = RESULTS["train"], which: str = "s
     collisions, <= 2 % time-outs, >= 7.5 m/s, and each curve's last validation within 10 points of its best
     (``study_summary``'s peak and final validation). One row per subset, a column per part and ``passes``; how
     often a study's seed draws meet the bar (several studies of one setting, e.g. a recipe's seeds run in two
-    studies, pool their runs, whose names must differ), so a
+    studies, pool their runs; two runs of one name are refused, one run listed twice counts once), so a
     pass or a miss on the study's own three seeds reads against its seed-to-seed spread."""
     parts = ["seeds_ok", "mean_ok", "collision_ok", "timeout_ok", "speed_ok", "curves_ok"]
     columns = ["seeds", "success_pct", "min_success_pct", "collision_pct", "timeout_pct", "speed_mps",
                "max_curve_drop_pts", *parts, "passes"]
-    summary = pd.concat([study_summary(s) for s in ((study,) if isinstance(study, str) else study)])
+    studies, paths = ((study,) if isinstance(study, str) else tuple(study)), {}
+    for s in studies:
+        for name, path in train_runs(s).items():
+            if paths.setdefault(name, path) != path:
+                raise ValueError(f"runs named alike in {study}: {name} is {paths[name]} and {path}")
+    # one run seen through two studies (the CI examples stand in for every study) counts once
+    summary = pd.concat([study_summary(s) for s in studies]).drop_duplicates("run")
     if not len(summary):
         return pd.DataFrame(columns=columns)
     runs = summary[(summary.method == "ours") & ~summary.run.str.endswith(" mean")].set_index("run")
-    if runs.index.duplicated().any():
-        raise ValueError(f"runs named alike in {study}: {sorted(set(runs.index[runs.index.duplicated()]))}")
     col = {p: f"table1_{which}_{p}" for p in ("success_pct", "collision_pct", "timeout_pct", "mean_speed_mps")}
     rows = []
     by_seed = lambda name: (len(name), name)  # noqa: E731  ours-s2 before ours-s10

@@ -176,6 +176,7 @@ def test_bar_subsets_checks_every_part_of_the_bar_on_every_seed_triple(tmp_path,
     assert runs.bar_subsets("none").empty and "passes" in runs.bar_subsets("none")
     shutil.copytree(tmp_path / "st" / "ours-s3", tmp_path / "more" / "ours-s4")  # a second study of the setting
     assert len(runs.bar_subsets(("st", "more"), "final")) == 10  # 5 seeds choose 3
+    assert len(runs.bar_subsets(("st", "st"), "final")) == 4  # the same runs twice count once
     shutil.copytree(tmp_path / "st" / "ours-s3", tmp_path / "more" / "ours-s3")
     with pytest.raises(ValueError, match="ours-s3"):
         runs.bar_subsets(("st", "more"), "final")
