@@ -127,12 +127,13 @@ def keep_finalist(run: Path, res: dict, best: float, margin: float) -> None:
     (``best``, which includes it) or within ``margin`` of it, copy it into ``run/tied/``; drop the
     finalists a new best left more than ``margin`` behind. The tie-break reads only these copies, so a
     killed one decides the same when rerun."""
-    if not res["success_rate"] > 0 or res["success_rate"] < best - margin - 1e-9:
+    floor = best - margin - 1e-9  # success rates are multiples of 1/episodes: no float slips past the margin
+    if not res["success_rate"] > 0 or res["success_rate"] < floor:
         return
     side = {**json.loads((run / "validation_policy.json").read_text()), "eval": res}
     copy_policy(run / "validation_policy.pt", run / "tied" / f"step_{side['step']:09d}.pt", side)
     for p in tied_policies(run):
-        if json.loads(p.with_suffix(".json").read_text())["eval"]["success_rate"] < best - margin - 1e-9:
+        if json.loads(p.with_suffix(".json").read_text())["eval"]["success_rate"] < floor:
             p.with_suffix(".json").unlink()  # the sidecar first: a policy without one is no finalist
             p.unlink()
 
