@@ -436,6 +436,10 @@ class SACConfig:
                         "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
     lr: float = F(0.0, "Adam learning rate of actor, critics and temperature; 0 = the method's: 1e-4 for ours "
                        "(README: Training), the paper's 3e-4 for vanilla-rl [-]")
+    lr_final: float = F(1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches at "
+                             "the run's last gradient step, linearly from its first (over the gradient steps "
+                             "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
+                             "paper's [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
@@ -479,6 +483,7 @@ class SACConfig:
                (self.hidden, self.layers))
         _check(self.critics >= 1, "sac.critics", "must be at least 1", self.critics)
         _check(self.lr >= 0, "sac.lr", "must be > 0, or 0 for the method's", self.lr)
+        _check(0 <= self.lr_final <= 1, "sac.lr_final", "must be in [0, 1]", self.lr_final)
         _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)

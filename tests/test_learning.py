@@ -1,5 +1,6 @@
 """Training, checkpoints, resume and policy files with real SUMO, CasADi and TorchRL (tiny budgets)."""
 
+import copy
 import json
 import shutil
 
@@ -425,3 +426,42 @@ def test_a_run_with_the_averaged_actor_learns_exactly_the_plain_run_and_ships_th
     cfg = replace_path(Config(), "sac.actor_ema", 0.2)
     agent = load_policy(run / "online_policy.pt", "vanilla-rl", 77, cfg)
     assert agent.act(np.zeros(77), True).shape == (2,)
+
+
+def test_the_learning_rate_decays_linearly_over_its_horizon_and_a_resume_continues_it():
+    from dataclasses import replace
+
+    from latent_mpc.learning.sac import SACAgent
+
+    sac = replace(training_config(Config()).sac, batch_size=16, lr_final=0.0)
+    with pytest.raises(ValueError, match="lr_horizon"):  # a decay without its horizon is refused, not guessed
+        SACAgent(5, LOW, HIGH, sac, seed=0).update(1)
+    agent = SACAgent(5, LOW, HIGH, sac, seed=0, lr_horizon=4)
+    agent.store(*_transitions(np.random.default_rng(0)))
+    assert [agent.update(1)["lr"] for _ in range(2)] == pytest.approx([sac.lr, 0.75 * sac.lr])
+    again = SACAgent(5, LOW, HIGH, sac, seed=3, lr_horizon=4)
+    again.load_state(copy.deepcopy(agent.state()))  # a copy, as from a checkpoint file: Adam's loaded moments
+    for a in (agent, again):  # would otherwise be the very tensors of the first agent's optimiser
+        torch.manual_seed(1)
+        assert a.update(2)["lr"] == pytest.approx(0.25 * sac.lr)
+    # from the same state and draws, the schedule and the weights go on alike
+    assert all(torch.equal(p, q) for p, q in zip(again.actor.parameters(), agent.actor.parameters()))
+    critics = agent.loss.qvalue_network_params.clone()
+    actor = [p.clone() for p in agent.actor.parameters()]
+    assert agent.update(3)["lr"] == 0.0  # past its horizon the rate holds at lr * lr_final: here nothing moves
+    assert all(torch.equal(p, q) for p, q in zip(actor, agent.actor.parameters()))
+    assert (critics == agent.loss.qvalue_network_params).all()
+
+
+def test_a_run_decays_its_learning_rate_over_the_gradient_steps_of_its_budget(tmp_path):
+    import pandas as pd
+
+    from latent_mpc.harness.train import updates_due
+
+    cfg = tiny(**{"sac.lr_final": 0.5})
+    run = train(cfg, tmp_path / "decay")
+    m = pd.read_csv(run / "metrics.csv").dropna(subset=["lr"])
+    lr, horizon = training_config(cfg).sac.lr, updates_due(training_config(cfg).sac, TINY["train.total_steps"])
+    assert (m.lr.diff().dropna() <= 0).all() and m.lr.iloc[0] < lr  # decaying from the first logged episode on
+    last = m.updates.iloc[-1] - 1  # the last gradient step before the last episode's end
+    assert m.lr.iloc[-1] == pytest.approx(lr * (1 - 0.5 * last / horizon))

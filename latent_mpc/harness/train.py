@@ -86,7 +86,7 @@ class CsvLog:
 METRICS = ["step", "episode", "seed", "return", "reason", "success", "collision", "timeout", "off_road", "steps",
            "mean_speed_mps", "fallbacks", "converged_pct", "fallback_pct", "solve_time_mean_s", "env_steps_per_s",
            "updates", "updates_per_s",
-           "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "wall_s"]
+           "loss_q", "loss_actor", "loss_alpha", "alpha", "entropy", "lr", "wall_s"]
 EVALS = ["step", "updates", "wall_s", "episodes", "success_rate", "collision_rate", "timeout_rate", "off_road_rate",
          "mean_speed_mps", "mean_return"]
 TIEBREAKS = ["round", "step", "episodes", "seed", "validation_success_rate", "success_rate", "collision_rate",
@@ -346,7 +346,8 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
     low, high = probe.action_space.low, probe.action_space.high
     obs_dim, obs_range = probe.observation_space.shape[0], probe.unwrapped.feature_ranges()
     probe.close()
-    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=obs_range)
+    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=obs_range,
+                     lr_horizon=updates_due(cfg.sac, tc.total_steps))
     rng = np.random.default_rng(tc.seed)
     step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
     if resume:

@@ -79,9 +79,10 @@ class SACAgent:
     """Networks, loss, optimisers, replay buffer and normaliser of one SAC learner."""
 
     def __init__(self, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray, cfg: SACConfig, seed: int,
-                 obs_range: tuple[np.ndarray, np.ndarray] | None = None):
+                 obs_range: tuple[np.ndarray, np.ndarray] | None = None, lr_horizon: int = 0):
         """``obs_range``: the features' physical (low, high), needed by ``sac.obs_norm = 'fixed'`` (a
-        loaded policy brings its own scales instead)."""
+        loaded policy brings its own scales instead). ``lr_horizon``: the gradient steps over which the
+        learning rate decays to ``sac.lr * sac.lr_final`` (needed to learn when ``sac.lr_final < 1``)."""
         if cfg.alpha_min < 0 or not cfg.lr:
             raise ValueError("sac.alpha_min = -1 and sac.lr = 0 (the method's) must be resolved by "
                              "config.training_config")
@@ -120,7 +121,7 @@ class SACAgent:
         self.opt_alpha = torch.optim.Adam([self.loss.log_alpha], lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), sampler=RandomSampler(),
                                              batch_size=cfg.batch_size)
-        self.updates = 0
+        self.updates, self.lr_horizon = 0, lr_horizon
 
     # ------------------------------------------------------------------------------- acting
 
@@ -163,7 +164,12 @@ class SACAgent:
     def update(self, steps: int) -> dict[str, float]:
         """``steps`` gradient steps on uniformly sampled minibatches; returns the last losses and alpha."""
         out: dict[str, float] = {}
+        decays = self.cfg.lr_final < 1
+        if decays and steps and self.lr_horizon < 1:
+            raise ValueError("sac.lr_final < 1 needs the learner's lr_horizon (its run's gradient steps)")
         for _ in range(steps):
+            if decays:  # a function of the update count alone, so a resume continues the schedule exactly
+                self._set_lr(self.learning_rate())
             batch = self.buffer.sample()
             batch.set("observation", self.norm.normalize(batch["observation"]))
             batch.set(("next", "observation"), self.norm.normalize(batch["next", "observation"]))
@@ -182,7 +188,20 @@ class SACAgent:
         if steps:
             out = {k: float(losses[src].detach()) for k, src in (("loss_q", "loss_qvalue"), ("loss_actor", "loss_actor"),
                    ("loss_alpha", "loss_alpha"), ("alpha", "alpha"), ("entropy", "entropy"))}
+            out["lr"] = self.opt_actor.param_groups[0]["lr"]
         return out
+
+    def learning_rate(self) -> float:
+        """The learning rate of the next gradient step: ``sac.lr`` decayed linearly to ``sac.lr *
+        sac.lr_final`` over ``lr_horizon`` steps, then held there."""
+        if self.cfg.lr_final == 1:
+            return self.cfg.lr
+        return self.cfg.lr * (1 - (1 - self.cfg.lr_final) * min(self.updates / self.lr_horizon, 1.0))
+
+    def _set_lr(self, lr: float) -> None:
+        for opt in (self.opt_q, self.opt_actor, self.opt_alpha):
+            for group in opt.param_groups:
+                group["lr"] = lr
 
     # ------------------------------------------------------------------------------- state
 
