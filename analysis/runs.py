@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from latent_mpc.harness.selection import is_finalist, tiebreak_winner
+
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
@@ -109,12 +111,13 @@ def finalist_pick(run: Path, margin: float = 0.0) -> int:
     own = config(run)["train"].get("finalist_margin", 0.0)
     if margin > own + 1e-9:
         raise ValueError(f"{run}: margin {margin} is wider than the run's own finalist margin {own}")
-    steps = list(ev.step[ev.success_rate >= ev.success_rate.max() - margin - 1e-9])
-    if len(steps) == 1:
-        return int(steps[0])
+    peak = ev.success_rate.max()
+    steps = [int(st) for st, r in zip(ev.step, ev.success_rate) if is_finalist(r, peak, margin)]
+    if len(steps) <= 1:  # one finalist, or none (every validation at 0 %: best_policy is the first)
+        return steps[0] if steps else int(ev.step.iloc[0])
     ties = pd.read_csv(Path(run) / "tiebreaks.csv")
     ties = ties[ties["round"] == ties["round"].max()].set_index("step").loc[steps]  # the run's last tie-break
-    return int(ties.success_rate.idxmax())  # the first of equals: steps are in order
+    return steps[tiebreak_winner(list(ties.success_rate))]  # steps are in order
 
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:

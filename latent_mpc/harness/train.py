@@ -43,6 +43,7 @@ from latent_mpc.harness.methods import USES_ORACLE, copy_policy, method_env, sav
 from latent_mpc.harness import stopping
 from latent_mpc.harness.progress import Progress
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
+from latent_mpc.harness.selection import is_finalist, tiebreak_winner
 from latent_mpc.learning import checkpoint
 from latent_mpc.learning.sac import SACAgent
 from latent_mpc.sim import RingRoadEnv
@@ -127,13 +128,12 @@ def keep_finalist(run: Path, res: dict, best: float, margin: float) -> None:
     (``best``, which includes it) or within ``margin`` of it, copy it into ``run/tied/``; drop the
     finalists a new best left more than ``margin`` behind. The tie-break reads only these copies, so a
     killed one decides the same when rerun."""
-    floor = best - margin - 1e-9  # success rates are multiples of 1/episodes: no float slips past the margin
-    if not res["success_rate"] > 0 or res["success_rate"] < floor:
+    if not is_finalist(res["success_rate"], best, margin):
         return
     side = {**json.loads((run / "validation_policy.json").read_text()), "eval": res}
     copy_policy(run / "validation_policy.pt", run / "tied" / f"step_{side['step']:09d}.pt", side)
     for p in tied_policies(run):
-        if json.loads(p.with_suffix(".json").read_text())["eval"]["success_rate"] < floor:
+        if not is_finalist(json.loads(p.with_suffix(".json").read_text())["eval"]["success_rate"], best, margin):
             p.with_suffix(".json").unlink()  # the sidecar first: a policy without one is no finalist
             p.unlink()
 
@@ -151,7 +151,7 @@ def break_ties(cfg: Config, run: Path, round_step: int) -> list[dict]:
     sides = [json.loads(p.with_suffix(".json").read_text()) for p in entrants]
     results = [validate(cfg, p, seed, n, f"tie-break episodes ({i + 1}/{len(entrants)})")
                for i, p in enumerate(entrants)]
-    win = max(range(len(entrants)), key=lambda i: (results[i]["success_rate"], -i))
+    win = tiebreak_winner([r["success_rate"] for r in results])
     copy_policy(entrants[win], run / "best_policy.pt", {**sides[win], "tiebreak_eval": results[win]})
     log.info(f"[eval] {len(entrants)} finalists on {n} further validation episodes: "
              + ", ".join(f"step {d['step']} {r['success_rate']:.0%} (validation {d['eval']['success_rate']:.0%})"
