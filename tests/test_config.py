@@ -141,3 +141,22 @@ def test_stored_configs_are_loaded_strictly(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(d))
     with pytest.raises(ConfigError, match="^road.lanes:"):
         stored_config(tmp_path)
+
+
+@pytest.mark.parametrize("module, forbidden", [
+    ("latent_mpc.sim", ("torch", "casadi", "latent_mpc.control", "latent_mpc.learning")),
+    ("latent_mpc.control", ("torch", "libsumo", "latent_mpc.sim", "latent_mpc.learning")),
+    ("latent_mpc.harness.selection", ("torch", "libsumo", "casadi")),
+    ("analysis.runs", ("torch", "libsumo", "casadi")),
+])
+def test_the_layers_import_one_way(module, forbidden):
+    """sim and control know nothing of each other and never import torch; the notebooks' reader
+    stays light. Each in a fresh interpreter, so what this session imported does not count."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = f"import sys, {module}; print(' '.join(m for m in {forbidden!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1]).stdout
+    assert out.strip() == "", f"{module} imports {out.strip()}"
