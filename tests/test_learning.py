@@ -1,6 +1,5 @@
 """Training, checkpoints, resume and policy files with real SUMO, CasADi and TorchRL (tiny budgets)."""
 
-import copy
 import json
 import shutil
 
@@ -440,8 +439,8 @@ def test_the_learning_rate_decays_linearly_over_its_horizon_and_a_resume_continu
     agent.store(*_transitions(np.random.default_rng(0)))
     assert [agent.update(1)["lr"] for _ in range(2)] == pytest.approx([sac.lr, 0.75 * sac.lr])
     again = SACAgent(5, LOW, HIGH, sac, seed=3, lr_horizon=4)
-    again.load_state(copy.deepcopy(agent.state()))  # a copy, as from a checkpoint file: Adam's loaded moments
-    for a in (agent, again):  # would otherwise be the very tensors of the first agent's optimiser
+    again.load_state(agent.state())  # in memory: the moments are copied, not shared with the first learner
+    for a in (agent, again):
         torch.manual_seed(1)
         assert a.update(2)["lr"] == pytest.approx(0.25 * sac.lr)
     # from the same state and draws, the schedule and the weights go on alike

@@ -216,16 +216,17 @@ class SACAgent:
                            "cursor": self.buffer._writer._cursor}}
 
     def load_state(self, state: dict[str, dict]) -> None:
-        """Inverse of :meth:`state`."""
+        """Inverse of :meth:`state`. The optimiser moments are copied: Adam would otherwise adopt the very
+        tensors of ``state`` (of another live learner, or of the caller)."""
         self.actor.load_state_dict(state["policy"]["actor"])
         if self.policy is not self.actor:
             self.policy.load_state_dict(state["policy"]["ema"])
         self.norm.load_state_dict(state["policy"]["norm"])
         self.loss.load_state_dict(state["critics"]["loss"])
         self.updates = int(state["critics"]["updates"])
-        self.opt_actor.load_state_dict(state["optimisers"]["actor"])
-        self.opt_q.load_state_dict(state["optimisers"]["q"])
-        self.opt_alpha.load_state_dict(state["optimisers"]["alpha"])
+        self.opt_actor.load_state_dict(copy.deepcopy(state["optimisers"]["actor"]))
+        self.opt_q.load_state_dict(copy.deepcopy(state["optimisers"]["q"]))
+        self.opt_alpha.load_state_dict(copy.deepcopy(state["optimisers"]["alpha"]))
         self.buffer.empty()
         if state["buffer"]["data"] is not None:  # only the filled part is saved, in storage order
             self.buffer.extend(state["buffer"]["data"])
