@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from latent_mpc.config import Config, TrainConfig, replace_path, training_config
-from latent_mpc.harness.train import _Collector, _EnvFactory
+from latent_mpc.harness.train import _Collector, _EnvFactory, updates_due
 from latent_mpc.learning.sac import SACAgent
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
@@ -29,7 +29,8 @@ def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[
     low, high, dim = probe.action_space.low, probe.action_space.high, probe.observation_space.shape[0]
     obs_range = probe.unwrapped.feature_ranges()
     probe.close()
-    agent = SACAgent(dim, low, high, cfg.sac, seed, obs_range=obs_range)
+    agent = SACAgent(dim, low, high, cfg.sac, seed, obs_range=obs_range,
+                     lr_horizon=updates_due(cfg.sac, cfg.train.total_steps))  # as train() builds it
     rng = np.random.default_rng(seed)
     n0 = 2000
     agent.store(rng.uniform(*obs_range, size=(n0, dim)), rng.uniform(low, high, size=(n0, len(low))),

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from latent_mpc.config import Config, MPCConfig, SACConfig, training_config
+from latent_mpc.config import Config, MPCConfig, SACConfig, TrainConfig, training_config
+from latent_mpc.harness.train import updates_due
 from latent_mpc.learning.sac import SACAgent
 
 OBS, ACT = 77, 8
@@ -24,7 +25,7 @@ OBS, ACT = 77, 8
 
 def torchrl_agent(cfg: SACConfig) -> SACAgent:
     low, high = (np.array(b) for b in MPCConfig().ranges.low_high())
-    agent = SACAgent(OBS, low, high, cfg, seed=0)
+    agent = SACAgent(OBS, low, high, cfg, seed=0, lr_horizon=updates_due(cfg, TrainConfig().total_steps))
     rng = np.random.default_rng(0)
     n = 5000
     agent.store(rng.normal(size=(n, OBS)), rng.uniform(low, high, size=(n, ACT)), rng.normal(size=n),

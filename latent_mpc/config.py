@@ -436,10 +436,10 @@ class SACConfig:
                         "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
     lr: float = F(0.0, "Adam learning rate of actor, critics and temperature; 0 = the method's: 1e-4 for ours "
                        "(README: Training), the paper's 3e-4 for vanilla-rl [-]")
-    lr_final: float = F(1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches at "
-                             "the run's last gradient step, linearly from its first (over the gradient steps "
-                             "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
-                             "paper's [-]")
+    lr_final: float = F(-1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches "
+                              "at the run's last gradient step, linearly from its first (over the gradient steps "
+                              "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
+                              "paper's; -1 = the method's: 0 for ours (README: Training), 1 for vanilla-rl [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
@@ -483,7 +483,8 @@ class SACConfig:
                (self.hidden, self.layers))
         _check(self.critics >= 1, "sac.critics", "must be at least 1", self.critics)
         _check(self.lr >= 0, "sac.lr", "must be > 0, or 0 for the method's", self.lr)
-        _check(0 <= self.lr_final <= 1, "sac.lr_final", "must be in [0, 1]", self.lr_final)
+        _check(self.lr_final == -1 or 0 <= self.lr_final <= 1, "sac.lr_final", "must be in [0, 1], or -1 for the "
+               "method's", self.lr_final)
         _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)
@@ -512,7 +513,8 @@ class TrainConfig:
     seed: int = F(0, "seed of networks, exploration and training episodes")
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
-    eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy) [-]")
+    eval_episodes: int = F(0, "episodes per periodic evaluation (validation seeds; they select best_policy); 0 = the "
+                              "method's: 50 for ours (README: Training), 20 for vanilla-rl [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which the "
                                     "finalists (validations at the best success rate, above 0, or within "
@@ -531,6 +533,8 @@ class TrainConfig:
         _check(self.total_steps >= 1, "train.total_steps", "must be >= 1", self.total_steps)
         _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
         _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
+        _check(self.eval_episodes >= 0, "train.eval_episodes", "must be >= 1, or 0 for the method's",
+               self.eval_episodes)
         _check(self.tiebreak_episodes >= 0, "train.tiebreak_episodes", "must be >= 0", self.tiebreak_episodes)
         _check(0.0 <= self.finalist_margin < 1.0, "train.finalist_margin", "must be in [0, 1)", self.finalist_margin)
         _check(self.eval_every >= 1 and self.checkpoint_every >= 1, "train.eval_every",
@@ -598,12 +602,17 @@ def training_config(cfg: Config) -> Config:
     (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision,
     ``sac.alpha_min`` = -1 to its method's floor (ours ``alpha_init``, vanilla-rl none), and
     ``reward.collision`` = 0 and ``sac.lr`` = 0 to the method's (ours -300 and 1e-4, vanilla-rl the
-    paper's -100 and 3e-4)."""
+    paper's -100 and 3e-4), ``sac.lr_final`` = -1 and ``train.eval_episodes`` = 0 too (ours a rate decayed
+    to 0 and 50 validation episodes, vanilla-rl a constant rate and 20)."""
     ours = cfg.train.method == "ours"
     if not cfg.env.reward.collision:
         cfg = replace_path(cfg, "env.reward.collision", 3 * PAPER_COLLISION if ours else PAPER_COLLISION)
     if not cfg.sac.lr:
         cfg = replace_path(cfg, "sac.lr", 1e-4 if ours else 3e-4)
+    if cfg.sac.lr_final < 0:
+        cfg = replace_path(cfg, "sac.lr_final", 0.0 if ours else 1.0)
+    if not cfg.train.eval_episodes:
+        cfg = replace_path(cfg, "train.eval_episodes", 50 if ours else 20)
     if cfg.sac.alpha_min < 0:
         cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if ours else 0.0)
     if not cfg.sac.decision_every:

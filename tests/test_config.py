@@ -45,7 +45,7 @@ def test_mpc_step_and_vehicle_come_from_the_env():
     assert cfg.mpc.dt_s == 0.05 and cfg.mpc.ego.wheelbase_m == 3.0
 
 
-def test_the_methods_collision_cost_and_learning_rate_resolve_per_method_and_given_values_stay():
+def test_the_methods_collision_cost_learning_rate_and_validations_resolve_per_method_and_given_values_stay():
     def trained(method: str, *given: tuple[str, float]) -> Config:
         cfg = replace_path(Config(), "train.method", method)
         for path, value in given:
@@ -53,12 +53,16 @@ def test_the_methods_collision_cost_and_learning_rate_resolve_per_method_and_giv
         return training_config(cfg)
 
     ours, vanilla = trained("ours"), trained("vanilla-rl")
-    assert (ours.env.reward.collision, ours.sac.lr) == (-300.0, 1e-4)  # ours' recipe
-    assert (vanilla.env.reward.collision, vanilla.sac.lr) == (-100.0, 3e-4)  # the paper's
+    assert (ours.env.reward.collision, ours.sac.lr, ours.sac.lr_final, ours.train.eval_episodes) == (
+        -300.0, 1e-4, 0.0, 50)  # ours' recipe
+    assert (vanilla.env.reward.collision, vanilla.sac.lr, vanilla.sac.lr_final, vanilla.train.eval_episodes) == (
+        -100.0, 3e-4, 1.0, 20)  # the paper's, and 20 validation episodes
     assert Config().env.reward.collision_cost() == -100.0  # an evaluation's environment pays the paper's
     assert training_config(ours) == ours  # resolving twice (a resumed run) changes nothing
-    given = trained("ours", ("env.reward.collision", -100.0), ("sac.lr", 3e-4))
-    assert (given.env.reward.collision, given.sac.lr) == (-100.0, 3e-4)
+    given = trained("ours", ("env.reward.collision", -100.0), ("sac.lr", 3e-4), ("sac.lr_final", 1.0),
+                    ("train.eval_episodes", 20))
+    assert (given.env.reward.collision, given.sac.lr, given.sac.lr_final, given.train.eval_episodes) == (
+        -100.0, 3e-4, 1.0, 20)
 
 
 def test_cli_help_documents_every_field_with_units(capsys):

@@ -301,7 +301,7 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
 
     from latent_mpc.learning.sac import SACAgent
 
-    sac = replace(training_config(Config()).sac, batch_size=16, critic_norm="layer")
+    sac = replace(training_config(Config()).sac, batch_size=16, critic_norm="layer", lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     plain = SACAgent(5, LOW, HIGH, replace(sac, critic_norm="none"), seed=0)
     ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
@@ -324,7 +324,7 @@ def test_more_critics_are_trained_apart_and_the_target_is_their_minimum():
     from latent_mpc.config import ConfigError
     from latent_mpc.learning.sac import SACAgent
 
-    sac = replace(training_config(Config()).sac, batch_size=16, critics=4)
+    sac = replace(training_config(Config()).sac, batch_size=16, critics=4, lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     w = agent.loss.qvalue_network_params.flatten_keys()["module.0.weight"]
     assert w.shape[0] == 4 and all(not torch.equal(w[0], w[i]) for i in (1, 2, 3))  # four critics, apart
@@ -373,7 +373,7 @@ def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
         SACAgent(5, LOW, HIGH, Config().sac, seed=0)
     alphas = {}
     for sac in (ours, vanilla):
-        agent = SACAgent(5, LOW, HIGH, replace(sac, batch_size=16), seed=0)
+        agent = SACAgent(5, LOW, HIGH, replace(sac, batch_size=16, lr_final=1.0), seed=0)
         agent.store(*data)
         alphas[sac.alpha_min] = agent.update(20)["alpha"]
     assert alphas[0.0] < ours.alpha_init  # unfloored, the initial policy's entropy is above target: alpha falls
@@ -387,7 +387,7 @@ def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns
     from latent_mpc.learning.sac import SACAgent
 
     rate = 0.25
-    sac = replace(training_config(Config()).sac, batch_size=16, actor_ema=rate)
+    sac = replace(training_config(Config()).sac, batch_size=16, actor_ema=rate, lr_final=1.0)
     agent, plain = SACAgent(5, LOW, HIGH, sac, seed=0), SACAgent(5, LOW, HIGH, replace(sac, actor_ema=0.0), seed=0)
     rng = np.random.default_rng(0)
     data = _transitions(rng)

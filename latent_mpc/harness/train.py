@@ -505,4 +505,5 @@ def stored_config(run: Path) -> Config:
                 flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
 
     walk("", d)
+    flat.setdefault("sac.lr_final", 1.0)  # a run made before the decay existed learned at a constant rate
     return build(Config, flat)

@@ -83,9 +83,9 @@ class SACAgent:
         """``obs_range``: the features' physical (low, high), needed by ``sac.obs_norm = 'fixed'`` (a
         loaded policy brings its own scales instead). ``lr_horizon``: the gradient steps over which the
         learning rate decays to ``sac.lr * sac.lr_final`` (needed to learn when ``sac.lr_final < 1``)."""
-        if cfg.alpha_min < 0 or not cfg.lr:
-            raise ValueError("sac.alpha_min = -1 and sac.lr = 0 (the method's) must be resolved by "
-                             "config.training_config")
+        if cfg.alpha_min < 0 or not cfg.lr or cfg.lr_final < 0:
+            raise ValueError("sac.alpha_min = -1, sac.lr = 0 and sac.lr_final = -1 (the method's) must be resolved "
+                             "by config.training_config")
         torch.manual_seed(seed)
         self.cfg, self.obs_dim = cfg, obs_dim
         self.low = torch.as_tensor(action_low, dtype=torch.float32)
