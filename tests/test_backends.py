@@ -9,6 +9,7 @@ import sys
 import time
 
 import pandas as pd
+import psutil
 import pytest
 
 from latent_mpc.cli import main
@@ -55,8 +56,12 @@ def test_a_sigkilled_compare_resumes_to_the_uninterrupted_table(local_run, tmp_p
     while not list((out / "jobs").glob("*.pkl")):
         assert proc.poll() is None and time.monotonic() - t0 < 300, "the compare ended before it could be killed"
         time.sleep(0.05)
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    assert workers, "the compare runs its trials in worker processes"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=15)  # a pool worker outlives no killed parent
+    assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
     kept = len(list((out / "jobs").glob("*.pkl")))
     assert 1 <= kept < 6 and not (out / "table.csv").exists()
     assert main(["compare", "--resume", str(out), "--workers", "2"]) == 0

@@ -108,7 +108,8 @@ def _run_pool(jobs: list[Job], workers: int, retries: int, finished) -> None:
     slots = max(1, workers // max(j.cpus for j in jobs))
     restarts = 0
     while pending:
-        with cf.ProcessPoolExecutor(slots, mp_context=mp.get_context("spawn")) as pool:
+        with cf.ProcessPoolExecutor(slots, mp_context=mp.get_context("spawn"), initializer=_exit_with_parent,
+                                    initargs=(os.getpid(),)) as pool:
             futs = {pool.submit(j.fn, *j.args): j for j in pending.values()}
             try:
                 for fut in cf.as_completed(futs):
@@ -123,6 +124,21 @@ def _run_pool(jobs: list[Job], workers: int, retries: int, finished) -> None:
                 log.warning(f"[jobs] a worker process died ({exc}); {len(pending)} unfinished job(s) run again in "
                             f"a new pool, retry {restarts} of {retries} ({len(jobs) - len(pending)} finished job(s) "
                             "kept)")
+
+
+def _exit_with_parent(parent: int, every_s: float = 0.5) -> None:
+    """A pool worker's initializer: a daemon thread ends the worker once its parent is gone. A spawned
+    worker holds both ends of the pool's call queue, so a SIGKILLed parent leaves it waiting forever
+    (measured: two orphans of a killed compare, ~570 MB each, alive two hours later)."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every_s)
+        os._exit(70)  # EX_SOFTWARE: nothing of the worker's is worth saving without the parent
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _ray():
