@@ -69,6 +69,30 @@ def test_a_sigkilled_compare_resumes_to_the_uninterrupted_table(local_run, tmp_p
         pd.testing.assert_frame_equal(a, b)
 
 
+@pytest.mark.slow
+def test_a_sigtermed_compare_stops_at_once_and_takes_its_workers(tmp_path):
+    """SIGTERM after the first finished trial: the compare exits 143 within seconds, its queued trials cancelled
+    and its running ones killed (leaving the pool's block used to wait for all ~11 remaining MPC trials, ~40 s)."""
+    out = tmp_path / "cmp"
+    cmd = [sys.executable, "-m", "latent_mpc", "compare", "--methods", "hard-mpc", "--episode.max-steps", "200",
+           "--trials", "12", "--seed", "40", "--workers", "2", "--eval.log-steps", "false", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    t0 = time.monotonic()
+    while not list((out / "jobs").glob("*.pkl")):
+        assert proc.poll() is None and time.monotonic() - t0 < 300, "the compare ended before it could be stopped"
+        time.sleep(0.05)
+    first_s = time.monotonic() - t0  # one trial per worker, start-up included
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    proc.send_signal(signal.SIGTERM)
+    t1 = time.monotonic()
+    assert proc.wait(timeout=120) == 128 + signal.SIGTERM
+    stopped_s = time.monotonic() - t1
+    assert stopped_s < min(10.0, first_s), f"{stopped_s:.1f} s to stop (a trial took {first_s:.1f} s)"
+    gone, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive, f"workers outlived the compare: {[p.pid for p in alive]}"
+    assert len(list((out / "jobs").glob("*.pkl"))) < 12 and not (out / "table.csv").exists()
+
+
 def test_resume_refuses_other_settings(local_run, capsys):
     assert main(["compare", "--resume", str(local_run), "--trials", "3"]) == 2
     assert "--resume continues" in capsys.readouterr().err

@@ -110,8 +110,8 @@ def _run_pool(jobs: list[Job], workers: int, retries: int, finished) -> None:
     while pending:
         with cf.ProcessPoolExecutor(slots, mp_context=mp.get_context("spawn"), initializer=_exit_with_parent,
                                     initargs=(os.getpid(),)) as pool:
-            futs = {pool.submit(j.fn, *j.args): j for j in pending.values()}
             try:
+                futs = {pool.submit(j.fn, *j.args): j for j in pending.values()}
                 for fut in cf.as_completed(futs):
                     job = futs[fut]
                     finished(job, fut.result())
@@ -124,6 +124,20 @@ def _run_pool(jobs: list[Job], workers: int, retries: int, finished) -> None:
                 log.warning(f"[jobs] a worker process died ({exc}); {len(pending)} unfinished job(s) run again in "
                             f"a new pool, retry {restarts} of {retries} ({len(jobs) - len(pending)} finished job(s) "
                             "kept)")
+            except BaseException:
+                _abandon(pool)
+                raise
+
+
+def _abandon(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop a pool now: leaving its ``with`` block waits for every submitted job, so a SIGTERM (SystemExit), a
+    Ctrl-C or a job's own error would otherwise return only once the whole queue had run (measured: a SIGTERMed
+    100-trial noise level kept its two workers busy for minutes). Queued jobs are cancelled and running ones
+    killed; they are unfinished, and a ``JobStore`` keeps every finished one."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # CPython's record of them; shutdown drops it
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        proc.terminate()
 
 
 def _exit_with_parent(parent: int, every_s: float = 0.5) -> None:
