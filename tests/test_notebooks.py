@@ -213,3 +213,19 @@ def test_reference_leads_measures_the_lead_and_drops_weaving_with_isolated_s():
     clean = runs.reference_leads(ref, 3.5, 3, 0.1, isolated_s=2.0)
     assert len(all_) >= 4 and len(clean) == 1
     assert clean.t.iloc[0] == pytest.approx(6.8, abs=0.11) and clean.lead_m.iloc[0] > 1.0
+
+
+def test_the_ship_rule_ships_the_best_validated_policy_that_uses_its_references():
+    """The 98 % policy with a pinned y_ref is passed over, a spread y_ref that does not lead is not enough, the best
+    validation of the rest wins, and an exact tie is refused rather than decided by order."""
+    import pandas as pd
+
+    from analysis import ship_rule
+
+    df = pd.DataFrame({"run": ["s18", "s18", "s19", "s20"], "which": ["best_policy", "policy", "best_policy", "policy"],
+                       "validation_pct": [98.0, 92.0, 96.0, 84.0], "y_ref_std_m": [0.28, 2.23, 2.1, 2.5],
+                       "led_pct": [61.0, 82.0, 40.0, 76.0]})
+    assert list(ship_rule.eligible(df)) == [False, True, False, True]
+    assert tuple(ship_rule.winner(df)[["run", "which"]]) == ("s18", "policy")
+    with pytest.raises(SystemExit, match="share the best validation"):
+        ship_rule.winner(df.assign(validation_pct=[98.0, 92.0, 96.0, 92.0]))
