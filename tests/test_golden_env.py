@@ -14,12 +14,12 @@ tests/test_golden_env.py``. On a machine whose floating point no entry covers, w
 import hashlib
 import json
 import os
-import platform
 from pathlib import Path
 
 import numpy as np
 
 from latent_mpc.config import EnvConfig
+from latent_mpc.harness.rundir import machine
 from latent_mpc.sim import RingRoadEnv
 from latent_mpc.sim.controllers import KeepLane
 
@@ -63,26 +63,16 @@ def _episode_hashes(seed: int, steps: int, oracle: bool = True, keys: tuple[str,
         env.close()
 
 
-def _machine() -> str:
-    """The CPU and the SIMD levels numpy dispatches to here, for the golden entry's label."""
-    from numpy._core._multiarray_umath import __cpu_features__
-
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
-    levels = [k for k in ("X86_V2", "X86_V3", "X86_V4", "AVX512_SKX", "ASIMD", "SVE") if __cpu_features__.get(k)]
-    return f"{cpu or platform.machine()}; numpy {np.__version__} SIMD {', '.join(levels) or 'baseline'}"
-
-
 def test_seeded_episode_is_bit_identical_to_the_stored_one():
     got = {str(seed): _episode_hashes(seed, 300) for seed in (5, 6)}
     entries = json.loads(GOLDEN.read_text())["machines"]
     if os.environ.get("LATENT_MPC_REGENERATE_GOLDEN") or os.environ.get("LATENT_MPC_ADD_GOLDEN"):
         kept = entries if os.environ.get("LATENT_MPC_ADD_GOLDEN") else []
-        entries = [e for e in kept if e["episodes"] != got] + [{"machine": _machine(), "episodes": got}]
+        entries = [e for e in kept if e["episodes"] != got] + [{"machine": machine(), "episodes": got}]
         GOLDEN.write_text(json.dumps({"machines": entries}, indent=1) + "\n")
     assert any(e["episodes"] == got for e in entries), (
         f"the seeded episodes' hashes {got} match none of the {len(entries)} stored entries (made on: "
-        f"{'; '.join(repr(e['machine']) for e in entries)}); this machine: {_machine()!r}. A change of the "
+        f"{'; '.join(repr(e['machine']) for e in entries)}); this machine: {machine()!r}. A change of the "
         "simulation's bits fails here; if the code is unchanged and this machine's floating point is one no entry "
         "covers, add its entry (see this module's docstring)")
 

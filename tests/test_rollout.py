@@ -27,6 +27,7 @@ def test_rollout_writes_logs_with_schema(tmp_path, make_env):
     assert np.allclose(ego[["X", "Y", "yaw"]].to_numpy(), steps[["X", "Y", "yaw"]].to_numpy())
     run = json.loads((out / "run.json").read_text())
     assert run["seed"] == 4 and "git_revision" in run and "libsumo" in run["packages"]
+    assert "numpy" in run["machine"] and "SIMD" in run["machine"]  # results are reproducible per kind of machine
     assert json.loads((out / "config.json").read_text())["env"]["traffic"]["mode"] == "full"
 
     # the logged lidar is exactly what the env returns for the same seed

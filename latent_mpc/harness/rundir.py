@@ -11,6 +11,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from latent_mpc.atomic import write_text
 from latent_mpc.config import to_dict
 
@@ -42,6 +44,19 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def machine() -> str:
+    """The CPU model and the SIMD levels numpy dispatches to: results are reproducible per such kind of machine
+    (two EPYCs, with and without AVX-512, give the same episodes different last bits, which closed loops through
+    an optimiser or a learner amplify), so every run records it."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    info = Path("/proc/cpuinfo")
+    cpu = next((line.split(":", 1)[1].strip() for line in info.read_text().splitlines()
+                if line.startswith("model name")), "") if info.exists() else ""
+    levels = [k for k in ("X86_V2", "X86_V3", "X86_V4", "AVX512_SKX", "ASIMD", "SVE") if __cpu_features__.get(k)]
+    return f"{cpu or platform.processor() or platform.machine()}; numpy {np.__version__} SIMD {', '.join(levels) or 'baseline'}"
+
+
 def new_run_dir(kind: str, seed: int, out: str | Path | None = None) -> Path:
     """``out`` if given, else ``runs/<kind>-<UTC time>-s<seed>``; created, must not hold a previous run."""
     path = Path(out) if out else RUNS / f"{kind}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-s{seed}"
@@ -55,6 +70,6 @@ def write_run_info(path: Path, cfg: Any, seed: int, extra: dict[str, Any] | None
     """config.json (the resolved config) and run.json (seed, command, revision, versions, time)."""
     write_text(path / "config.json", json.dumps(to_dict(cfg), indent=2, default=str))
     info = {"seed": seed, "command": sys.argv, "git_revision": git_revision(), "packages": package_versions(),
-            "platform": platform.platform(), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "platform": platform.platform(), "machine": machine(), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     info.update(extra or {})
     write_text(path / "run.json", json.dumps(info, indent=2, default=str))
