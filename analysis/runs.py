@@ -24,13 +24,17 @@ EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
 KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
-#: ``<method>-s<seed>`` (ours' recipe study: its ablation ``coll300-lr1e4``, adopted); ``pick('train')`` is the
-#: run the shipped ours policy comes from. ``steps`` is a small comparison with per-step logs (Table I's first
+#: ``<method>-s<seed>`` (ours' recipe study: its adopted ablation ``lrdecay-v50``, seeds 18-20); ``pick('train')`` is
+#: the run the shipped ours policy comes from. ``steps`` is a small comparison with per-step logs (Table I's first
 #: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
 #: per-step columns its references need.
-RESULTS = {"train": "ablations/coll300-lr1e4", "compare": "compare-table1", "steps": "compare-steps",
-           "noise": "noise-lr1e4", "transfer": "transfer-lr1e4", "references": "table1-ours-steps"}
-SHIPPED_TRAIN_RUN = "ours-s0"
+RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-table1", "steps": "compare-steps",
+           "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps"}
+SHIPPED_TRAIN_RUN = "ours-s18"
+#: The recipe before the adopted one (a constant learning rate, 20-episode validations) on the same seeds 18-20.
+PAIR_STUDY = "ablations/lrdecay-v50-pair"
+#: The constant-rate recipe's twelve seeds: 0-8, and 9-11 run with a wider end-of-run tie-break.
+CONSTANT_RATE_STUDIES = ("ablations/coll300-lr1e4", "ablations/final10")
 #: Vanilla-RL's recipe study on the machine ours' was run on (its recipe: the paper's collision cost and
 #: learning rate, no temperature floor).
 VANILLA_STUDY = "ablations/vanilla-amd"
