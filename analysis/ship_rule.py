@@ -71,7 +71,8 @@ def main() -> None:
     w = winner(df)
     print(f"ship: {w.run} {w.which} (step {w.step}, validation {w.validation_pct:.0f} %)")
     if a.ship:
-        subprocess.run([sys.executable, "-m", "latent_mpc", "ship", str(a.study / w.run), "--which", w.which], check=True)
+        cmd = [sys.executable, "-m", "latent_mpc", "ship", str(a.study / w.run), "--which", w.which]
+        subprocess.run(cmd, check=True)
 
 
 if __name__ == "__main__":

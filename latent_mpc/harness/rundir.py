@@ -54,7 +54,8 @@ def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in info.read_text().splitlines()
                 if line.startswith("model name")), "") if info.exists() else ""
     levels = [k for k in ("X86_V2", "X86_V3", "X86_V4", "AVX512_SKX", "ASIMD", "SVE") if __cpu_features__.get(k)]
-    return f"{cpu or platform.processor() or platform.machine()}; numpy {np.__version__} SIMD {', '.join(levels) or 'baseline'}"
+    simd = ", ".join(levels) or "baseline"
+    return f"{cpu or platform.processor() or platform.machine()}; numpy {np.__version__} SIMD {simd}"
 
 
 def new_run_dir(kind: str, seed: int, out: str | Path | None = None) -> Path:
@@ -67,9 +68,10 @@ def new_run_dir(kind: str, seed: int, out: str | Path | None = None) -> Path:
 
 
 def write_run_info(path: Path, cfg: Any, seed: int, extra: dict[str, Any] | None = None) -> None:
-    """config.json (the resolved config) and run.json (seed, command, revision, versions, time)."""
+    """config.json (the resolved config) and run.json (seed, command, revision, versions, machine, time)."""
     write_text(path / "config.json", json.dumps(to_dict(cfg), indent=2, default=str))
     info = {"seed": seed, "command": sys.argv, "git_revision": git_revision(), "packages": package_versions(),
-            "platform": platform.platform(), "machine": machine(), "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            "platform": platform.platform(), "machine": machine(),
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     info.update(extra or {})
     write_text(path / "run.json", json.dumps(info, indent=2, default=str))
