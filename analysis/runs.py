@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
 
@@ -35,9 +36,9 @@ SHIPPED_TRAIN_RUN = "ours-s18"
 PAIR_STUDY = "ablations/lrdecay-v50-pair"
 #: The constant-rate recipe's twelve seeds: 0-8, and 9-11 run with a wider end-of-run tie-break.
 CONSTANT_RATE_STUDIES = ("ablations/coll300-lr1e4", "ablations/final10")
-#: Vanilla-RL's recipe study on the machine ours' was run on (its recipe: the paper's collision cost and
-#: learning rate, no temperature floor).
-VANILLA_STUDY = "ablations/vanilla-amd"
+#: Vanilla-RL's recipe (the paper's collision cost and learning rate, no temperature floor) on ours' seeds 18-20,
+#: the same budget and kind of machine; its seeds 0-2 are ``ablations/vanilla-amd``.
+VANILLA_STUDY = "ablations/vanilla-s18-20"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv", "references": "steps.parquet"}
 
@@ -327,3 +328,27 @@ def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, step_s: 
         gap = out.groupby("episode").t
         out = out[~((gap.diff() < isolated_s) | (-gap.diff(-1) < isolated_s))]
     return out.reset_index(drop=True)
+
+
+@dataclass(frozen=True)
+class ReferenceUse:
+    """Whether a run's learned lateral reference is used (the learning issue's test and the ship rule's)."""
+
+    ref: pd.DataFrame  # :func:`references_vs_traffic`
+    crossings: pd.DataFrame  # every lane-boundary crossing of the ego (:func:`reference_leads`)
+    lane_changes: pd.DataFrame  # the crossings with no other within ``isolated_s``
+
+    @property
+    def figures(self) -> dict[str, float]:
+        """y_ref's std and mean [m] over every step; the lane changes, the share led [%] and the median lead [m]."""
+        lead = self.lane_changes.lead_m
+        return {"y_ref_std_m": self.ref.y_ref.std(), "y_ref_mean_m": self.ref.y_ref.mean(),
+                "lane_changes": len(lead), "led_pct": 100 * (lead > 0).mean(), "lead_median_m": lead.median()}
+
+
+def reference_use(run: Path, method: str = "ours", isolated_s: float = 2.0) -> ReferenceUse:
+    """:class:`ReferenceUse` of a run with per-step logs, its lanes and step read from its own config."""
+    ref = references_vs_traffic(run, method)
+    env = config(run)["env"]
+    lane = (env["road"]["lane_width_m"], env["road"]["lanes"], env["step_s"])
+    return ReferenceUse(ref, reference_leads(ref, *lane), reference_leads(ref, *lane, isolated_s=isolated_s))

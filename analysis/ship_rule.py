@@ -32,15 +32,9 @@ def candidates(study: Path, refs: Path) -> pd.DataFrame:
         ev = pd.read_csv(run / "evals.csv").set_index("step")
         for which in ("best_policy", "policy"):
             r = refs / f"{run.name}-{which}"
-            ref = runs.references_vs_traffic(r, "ours")
-            env = runs.config(r)["env"]
-            leads = runs.reference_leads(ref, env["road"]["lane_width_m"], env["road"]["lanes"], env["step_s"],
-                                         isolated_s=2.0)
             step = json.loads((run / f"{which}.json").read_text())["step"]
             rows.append(dict(run=run.name, which=which, step=step, validation_pct=100 * ev.success_rate[step],
-                             rerun_pct=runs.table(r).iloc[0].success_pct, y_ref_std_m=ref.y_ref.std(),
-                             y_ref_mean_m=ref.y_ref.mean(), lane_changes=len(leads),
-                             led_pct=100 * (leads.lead_m > 0).mean(), lead_median_m=leads.lead_m.median()))
+                             rerun_pct=runs.table(r).iloc[0].success_pct, **runs.reference_use(r, "ours").figures))
     df = pd.DataFrame(rows).drop_duplicates(["run", "step"]).reset_index(drop=True)
     return df.assign(eligible=eligible(df))
 

@@ -19,18 +19,14 @@ import numpy as np
 import torch
 
 from latent_mpc.config import Config, TrainConfig, replace_path, training_config
-from latent_mpc.harness.train import _Collector, _EnvFactory, updates_due
-from latent_mpc.learning.sac import SACAgent
+from latent_mpc.harness.train import _Collector, _EnvFactory, new_agent, probe_spaces
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
     """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
     cfg = training_config(replace_path(replace_path(Config(), "train.method", method), "train.workers", workers))
-    probe = _EnvFactory(cfg)()
-    low, high, dim = probe.action_space.low, probe.action_space.high, probe.observation_space.shape[0]
-    obs_range = probe.unwrapped.feature_ranges()
-    probe.close()
-    agent = SACAgent(dim, low, high, cfg.sac, seed, obs_range=obs_range,
-                     lr_horizon=updates_due(cfg.sac, cfg.train.total_steps))  # as train() builds it
+    spaces = probe_spaces(_EnvFactory(cfg))
+    agent = new_agent(cfg, spaces, seed)  # as train() builds it
+    low, high, dim, obs_range = spaces.low, spaces.high, spaces.obs_dim, spaces.obs_range
     rng = np.random.default_rng(seed)
     n0 = 2000
     agent.store(rng.uniform(*obs_range, size=(n0, dim)), rng.uniform(low, high, size=(n0, len(low))),

@@ -31,6 +31,7 @@ import os
 import shutil
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -342,12 +343,9 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
         write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
     factory = _EnvFactory(cfg)
     collector = _Collector(cfg, factory, tc.seed, 0)
-    probe = factory()  # the spaces and feature ranges; closed again so this process's SUMO is free for validation
-    low, high = probe.action_space.low, probe.action_space.high
-    obs_dim, obs_range = probe.observation_space.shape[0], probe.unwrapped.feature_ranges()
-    probe.close()
-    agent = SACAgent(obs_dim, low, high, cfg.sac, tc.seed, obs_range=obs_range,
-                     lr_horizon=updates_due(cfg.sac, tc.total_steps))
+    spaces = probe_spaces(factory)
+    agent = new_agent(cfg, spaces, tc.seed)
+    low, high, obs_dim = spaces.low, spaces.high, spaces.obs_dim
     rng = np.random.default_rng(tc.seed)
     step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
     if resume:
@@ -467,6 +465,32 @@ def train(cfg: Config | None = None, out: str | Path | None = None, resume: str 
                         {"step": step, "seed": tc.seed, "actor": "online"}, online=True)
     stopping.checkpoint()  # a SIGTERM that arrived during the final save stops the command here (143)
     return run
+
+
+class Spaces(NamedTuple):
+    """A method's environment as the learner sees it."""
+
+    obs_dim: int
+    low: np.ndarray  # the action box
+    high: np.ndarray
+    obs_range: tuple[np.ndarray, np.ndarray]  # each observation feature's physical range
+
+
+def probe_spaces(factory: _EnvFactory) -> Spaces:
+    """:class:`Spaces` read from one probe environment, closed again so this process's SUMO is free for
+    validation."""
+    probe = factory()
+    try:
+        return Spaces(probe.observation_space.shape[0], probe.action_space.low, probe.action_space.high,
+                      probe.unwrapped.feature_ranges())
+    finally:
+        probe.close()
+
+
+def new_agent(cfg: Config, spaces: Spaces, seed: int) -> SACAgent:
+    """The learner a run trains, its learning rate scheduled over the run's gradient steps."""
+    return SACAgent(spaces.obs_dim, spaces.low, spaces.high, cfg.sac, seed, obs_range=spaces.obs_range,
+                    lr_horizon=updates_due(cfg.sac, cfg.train.total_steps))
 
 
 def updates_due(sac, step: int) -> int:
