@@ -32,6 +32,8 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-table1", "steps": "compare-steps",
            "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s18"
+#: The adopted recipe again, on fresh seeds 21-23 (pre-registered replication; ships nothing).
+REPLICATION_STUDY = "ablations/lrdecay-v50-rep"
 #: The recipe before the adopted one (a constant learning rate, 20-episode validations) on the same seeds 18-20.
 PAIR_STUDY = "ablations/lrdecay-v50-pair"
 #: The constant-rate recipe's twelve seeds: 0-8, and 9-11 run with a wider end-of-run tie-break.
