@@ -41,6 +41,8 @@ CONSTANT_RATE_STUDIES = ("ablations/coll300-lr1e4", "ablations/final10")
 #: Vanilla-RL's recipe (the paper's collision cost and learning rate, no temperature floor) on ours' seeds 18-20,
 #: the same budget and kind of machine; its seeds 0-2 are ``ablations/vanilla-amd``.
 VANILLA_STUDY = "ablations/vanilla-s18-20"
+#: The same on the replication's seeds 21-23.
+VANILLA_REPLICATION_STUDY = "ablations/vanilla-s21-23"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
            "transfer": "table.csv", "references": "steps.parquet"}
 
