@@ -328,10 +328,16 @@ def reference_leads(ref: pd.DataFrame, lane_width_m: float, lanes: int, step_s: 
                     rows.append({"episode": ep, "t": e.t.iloc[i], "boundary_m": b,
                                  "lead_m": side * (yr[i - k] - y[i - k])})
     out = pd.DataFrame(rows, columns=["episode", "t", "boundary_m", "lead_m"]).sort_values(["episode", "t"])
-    if isolated_s > 0 and len(out):
-        gap = out.groupby("episode").t
-        out = out[~((gap.diff() < isolated_s) | (-gap.diff(-1) < isolated_s))]
-    return out.reset_index(drop=True)
+    return isolated(out.reset_index(drop=True), isolated_s)
+
+
+def isolated(crossings: pd.DataFrame, isolated_s: float) -> pd.DataFrame:
+    """The rows of a :func:`reference_leads` table with no other crossing of their episode within
+    ``isolated_s`` [s] (all of them for ``isolated_s`` <= 0)."""
+    if isolated_s <= 0 or not len(crossings):
+        return crossings
+    gap = crossings.groupby("episode").t
+    return crossings[~((gap.diff() < isolated_s) | (-gap.diff(-1) < isolated_s))].reset_index(drop=True)
 
 
 @dataclass(frozen=True)
@@ -355,4 +361,5 @@ def reference_use(run: Path, method: str = "ours", isolated_s: float = 2.0) -> R
     ref = references_vs_traffic(run, method)
     env = config(run)["env"]
     lane = (env["road"]["lane_width_m"], env["road"]["lanes"], env["step_s"])
-    return ReferenceUse(ref, reference_leads(ref, *lane), reference_leads(ref, *lane, isolated_s=isolated_s))
+    crossings = reference_leads(ref, *lane)
+    return ReferenceUse(ref, crossings, isolated(crossings, isolated_s))
