@@ -1,7 +1,7 @@
 """Vanilla-RL (Section VI-C): the same SAC agent, acting on the control (a, delta) directly, no MPC.
 
 The only difference from the raw environment: a non-finite control from the policy is replaced by a
-full brake with straight wheels (and flagged) instead of raising, so an evaluation never stops.
+the vehicle's safe stop (``EgoConfig.safe_stop``, flagged) instead of raising, so an evaluation never stops.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ class ControlGuard(gym.Wrapper):
         act = np.asarray(action, dtype=float).reshape(-1)
         bad = not np.all(np.isfinite(act))
         if bad:
-            act = np.array([self.env.unwrapped.cfg.ego.a_min_mps2, 0.0])
+            act = np.array(self.env.unwrapped.cfg.ego.safe_stop)
         obs, reward, terminated, truncated, info = self.env.step(act)
         info["mpc_log"] = {"nonfinite_action": bad, "fallback": bad, "control_source": "stop" if bad else "policy"}
         return obs, reward, terminated, truncated, info

@@ -18,13 +18,14 @@ import time
 import numpy as np
 import torch
 
-from latent_mpc.config import Config, TrainConfig, replace_path, training_config
-from latent_mpc.harness.train import _Collector, _EnvFactory, new_agent, probe_spaces
+from latent_mpc.config import TrainConfig, make_config
+from latent_mpc.harness.train import Collector, EnvFactory, new_agent, probe_spaces
+
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
     """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
-    cfg = training_config(replace_path(replace_path(Config(), "train.method", method), "train.workers", workers))
-    spaces = probe_spaces(_EnvFactory(cfg))
+    cfg = make_config({"train.method": method, "train.workers": workers}, train=True)
+    spaces = probe_spaces(EnvFactory(cfg))
     agent = new_agent(cfg, spaces, seed)  # as train() builds it
     low, high, dim, obs_range = spaces.low, spaces.high, spaces.obs_dim, spaces.obs_range
     rng = np.random.default_rng(seed)
@@ -32,14 +33,15 @@ def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[
     agent.store(rng.uniform(*obs_range, size=(n0, dim)), rng.uniform(low, high, size=(n0, len(low))),
                 rng.normal(size=n0), rng.uniform(*obs_range, size=(n0, dim)), rng.random(n0) < 0.02)
     agent.update(5)
-    col = _Collector(cfg, _EnvFactory(cfg), seed, 0)
+    col = Collector(cfg, EnvFactory(cfg), seed, 0)
     col.start()
+    random = lambda obs: rng.uniform(low, high, size=(len(obs), len(low)))  # noqa: E731
     ups = 0.0 if mode == "collect" else cfg.sac.updates_per_round / cfg.sac.update_every
     n, done_updates, t0 = 0, 0, time.perf_counter()
     try:
         while n < steps:
             owed = math.floor(n * ups) - done_updates
-            col.send(rng.uniform(low, high, size=(workers, len(low))).astype(np.float32))
+            col.send(random)
             if mode == "overlap" and owed > 0:
                 agent.update(owed)
                 done_updates += owed

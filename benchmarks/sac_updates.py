@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from latent_mpc.config import Config, MPCConfig, SACConfig, TrainConfig, training_config
+from latent_mpc.config import MPCConfig, SACConfig, TrainConfig, make_config
 from latent_mpc.harness.train import updates_due
 from latent_mpc.learning.sac import SACAgent
 
@@ -213,7 +213,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = training_config(Config()).sac  # ours' learner as it trains (its temperature floor resolved)
+    cfg = make_config({}, train=True).sac  # ours' learner as it trains (its training preset)
     agent, hand, lean = torchrl_agent(cfg), HandSAC(cfg), LeanSAC(cfg)
     shapes = update_gemms(cfg)
     floor, flops = gemm_floor(shapes), sum(2 * m * k * n for m, k, n in shapes)

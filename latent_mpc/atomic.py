@@ -8,27 +8,12 @@ rename itself survives a power cut. Standard library only, so every layer may us
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
-import time
 from pathlib import Path
 from typing import Iterator
 
-#: Fault injection (tests): ``NAME@K`` makes the K-th write of a file named NAME in this process
-#: pause before its rename (its data complete under the temporary name), after creating the marker
-#: ``NAME.paused`` next to it, so a test can SIGKILL it inside the write.
-PAUSE_ENV = "LATENT_MPC_FAULT_PAUSE_WRITE"
-_writes: dict[str, int] = {}
-
-
-def pause_if_asked(name: str, where: Path) -> None:
-    """The fault-injection hook of :data:`PAUSE_ENV` (a no-op unless it names this write)."""
-    want, _, k = os.environ.get(PAUSE_ENV, "").partition("@")
-    if want != name:
-        return
-    _writes[name] = _writes.get(name, 0) + 1
-    if _writes[name] == int(k or 1):
-        (where / f"{name}.paused").write_text(str(os.getpid()))
-        time.sleep(3600)
+from latent_mpc.faults import pause_if_asked
 
 
 def fsync_dir(path: Path) -> None:
@@ -66,3 +51,8 @@ def write_text(path: str | Path, text: str) -> None:
     """Atomically write a text file."""
     with replacing(path) as tmp:
         tmp.write_text(text)
+
+
+def sha256_file(path: str | Path) -> str:
+    """The sha256 of a file's bytes (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

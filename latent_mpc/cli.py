@@ -6,8 +6,8 @@ import argparse
 import logging
 import sys
 
-from latent_mpc.cliargs import add_config_args, config_from_args, flag
-from latent_mpc.config import SOLVERS, TRAFFIC_MODES, TRAINABLE, Config, ConfigError, replace_path
+from latent_mpc.cliargs import add_config_args, flag, given_fields
+from latent_mpc.config import SOLVERS, TRAFFIC_MODES, TRAINABLE, Config, ConfigError, make_config
 
 #: Shortcut options and the config field each one sets: ``--traffic full`` is ``--traffic.mode full``.
 SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": "mpc.solver", "trials": "eval.trials",
@@ -17,7 +17,7 @@ SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": 
 
 def _given(ns: argparse.Namespace) -> dict[str, object]:
     """Config fields the user set explicitly (by their own option or a shortcut), dotted path -> value."""
-    out = {k[4:]: v for k, v in vars(ns).items() if k.startswith("cfg:") and v is not None}
+    out = given_fields(ns)
     for name, path in SHORTCUTS.items():
         value = getattr(ns, name, None)
         if value is None:
@@ -28,13 +28,20 @@ def _given(ns: argparse.Namespace) -> dict[str, object]:
     return out
 
 
-def _config(ns: argparse.Namespace, defaults: dict[str, object] | None = None) -> Config:
-    """The config of the options given; ``defaults`` (a command's own) apply only to fields not given."""
-    given = _given(ns)
-    cfg = config_from_args(Config, ns)
-    for path, value in {**(defaults or {}), **given}.items():
-        cfg = replace_path(cfg, path, value)
-    return cfg
+def _config(ns: argparse.Namespace, defaults: dict[str, object] | None = None, train: bool = False) -> Config:
+    """The config of the options given over a command's own ``defaults`` (and, for ``train``, the
+    method's training preset)."""
+    return make_config(_given(ns), defaults, train=train)
+
+
+def _resume_check(ns: argparse.Namespace, may_change: tuple[str, ...], also: tuple[str, ...] = ()) -> None:
+    """--resume continues a run's stored configuration: any other option given with it is refused."""
+    others = sorted(set(_given(ns)) - set(may_change)) + (["--out"] if ns.out else [])
+    others += [f"--{k.replace('_', '-')}" for k in also if getattr(ns, k)]
+    if others:
+        allowed = ", ".join(flag(p) for p in may_change)
+        raise ConfigError(f"{others[0]}: --resume continues the run's stored configuration; only {allowed} may be "
+                          f"given with it (got {', '.join(others)})")
 
 
 def _cmd_rollout(ns: argparse.Namespace) -> None:
@@ -48,22 +55,22 @@ def _policies(ns: argparse.Namespace) -> dict:
     return {"ours": ns.policy_ours, "vanilla-rl": ns.policy_vanilla}
 
 
+#: What the evaluating commands (compare, noise, transfer, sweep) default to: Table I's traffic.
+EVAL_DEFAULTS = {"env.traffic.mode": "simplified"}
+
+
 def _eval_config(ns: argparse.Namespace) -> Config:
-    return _config(ns, {"env.traffic.mode": "simplified"})  # Table I's traffic unless told otherwise
+    return _config(ns, EVAL_DEFAULTS)
 
 
 def _cmd_train(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.train import train
 
     if not ns.resume:
-        print(f"wrote {train(_config(ns), ns.out)}")
+        print(f"wrote {train(_config(ns, train=True), ns.out)}")
         return
-    given = _given(ns)
-    others = sorted(set(given) - {"train.total_steps"}) + (["--out"] if ns.out else [])
-    if others:
-        raise ConfigError(f"{others[0]}: --resume continues the run's stored configuration; only "
-                          f"--train.total-steps may be given with it (got {', '.join(others)})")
-    print(f"wrote {train(resume=ns.resume, total_steps=given.get('train.total_steps'))}")
+    _resume_check(ns, ("train.total_steps",))
+    print(f"wrote {train(resume=ns.resume, total_steps=_given(ns).get('train.total_steps'))}")
 
 
 def _cmd_compare(ns: argparse.Namespace) -> None:
@@ -71,12 +78,7 @@ def _cmd_compare(ns: argparse.Namespace) -> None:
 
     cfg = _eval_config(ns)
     if ns.resume:
-        others = sorted(set(_given(ns)) - set(RESUME_MAY_CHANGE))
-        others += ["--out"] if ns.out else []
-        others += [f"--{k.replace('_', '-')}" for k in ("policy_ours", "policy_vanilla") if getattr(ns, k)]
-        if others:
-            raise ConfigError(f"{others[0]}: --resume continues the run's stored configuration; only --backend, "
-                              f"--workers and --ray-address may be given with it (got {', '.join(others)})")
+        _resume_check(ns, RESUME_MAY_CHANGE, ("policy_ours", "policy_vanilla"))
     run = compare(cfg, ns.methods.split(","), _policies(ns), ns.out, ns.resume)
     print(format_table(__import__("pandas").read_csv(run / "table.csv")))
     print(f"wrote {run}")
@@ -86,7 +88,7 @@ def _cmd_sweep(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.sweep import parse_sets, sweep
 
     seeds = [int(v) for v in ns.seeds.split(",")]
-    run = sweep(_eval_config(ns), ns.method, seeds, parse_sets(ns.set or []), ns.out)
+    run = sweep(_given(ns), ns.method, seeds, parse_sets(ns.set or []), ns.out, EVAL_DEFAULTS)
     print(__import__("pandas").read_csv(run / "aggregate.csv").to_string(index=False))
     print(f"wrote {run}")
 
@@ -127,9 +129,10 @@ def _cmd_render(ns: argparse.Namespace) -> None:
 
 
 def _cmd_ship(ns: argparse.Namespace) -> None:
-    from latent_mpc.harness.methods import ship_policy
+    from latent_mpc.harness.rundir import REPO
+    from latent_mpc.learning.policy import ship_policy
 
-    print(f"wrote {ship_policy(ns.run_dir, ns.which)}")
+    print(f"wrote {ship_policy(ns.run_dir, ns.which, REPO / 'policies')}")
 
 
 def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
@@ -221,14 +224,16 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; configuration errors print one line naming the field and exit 2."""
     ns = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    from latent_mpc.harness.methods import PolicyError
+    from latent_mpc.learning.policy import PolicyError
     from latent_mpc.learning.checkpoint import CheckpointError
     from latent_mpc.sim import NetError, SumoError, TrafficError
 
     from latent_mpc.harness import stopping
     from latent_mpc.harness.render import RenderError
+    from latent_mpc.harness.rundir import RunDirError
 
-    except_types = (PolicyError, CheckpointError, NetError, TrafficError, SumoError, FileExistsError, RenderError)
+    except_types = (PolicyError, CheckpointError, RunDirError, NetError, TrafficError, SumoError, FileExistsError,
+                    RenderError)
     stopping.install()  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
     try:
         ns.func(ns)

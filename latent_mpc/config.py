@@ -14,6 +14,7 @@ import dataclasses
 import math
 import typing
 from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any, Literal
 
 
@@ -142,6 +143,12 @@ class EgoConfig:
         _check(self.a_min_mps2 < 0 < self.a_max_mps2, "ego.a_max_mps2", "need a_min < 0 < a_max",
                (self.a_min_mps2, self.a_max_mps2))
 
+    @property
+    def safe_stop(self) -> tuple[float, float]:
+        """The platform's one safe stop, from the vehicle's limits: full brake, straight wheels (a [m/s^2],
+        delta [rad])."""
+        return (self.a_min_mps2, 0.0)
+
 
 @section("lidar")
 class LidarConfig:
@@ -246,9 +253,8 @@ class EpisodeConfig:
 class RewardConfig:
     """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
 
-    collision: float = F(0.0, "r_coll, once on collision; 0 = the method's: -300 for training ours (three times the "
-                               "paper's, README: Training; its validations pay it too), the paper's -100 for training "
-                               "Vanilla-RL and outside training (compare, noise, transfer: a logged return only) [-]")
+    collision: float = F(-100.0, "r_coll, once on collision (the paper's -100; the training preset of ours: -300, "
+                                  "three times the paper's, README: Training; its validations pay it too) [-]")
     timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
     offroad_end: float = F(-100.0, "added to r_road once when the episode ends off the road (off_road or ego_lost); "
                                    "the paper's car could keep driving off-road, ours cannot [-]")
@@ -261,15 +267,10 @@ class RewardConfig:
     headway_margin_m: float = F(0.3, "r_head: the envelope's clearance around the ego's body on every side [m]")
 
     def __post_init__(self) -> None:
-        _check(self.collision <= 0, "reward.collision", "must be <= 0 (a cost), or 0 for the method's", self.collision)
+        _check(self.collision <= 0, "reward.collision", "must be <= 0 (a cost)", self.collision)
         _check(self.headway_weight >= 0, "reward.headway_weight", "must be >= 0", self.headway_weight)
         _check(self.headway_s >= 0 and self.headway_margin_m >= 0, "reward.headway_s",
                "headway_s and headway_margin_m must be >= 0", (self.headway_s, self.headway_margin_m))
-
-    def collision_cost(self) -> float:
-        """r_coll the environment pays: ``collision``, or where it is 0 (the method's, left unresolved because
-        no training run of ours resolved it: ``config.training_config``) the paper's -100."""
-        return self.collision or PAPER_COLLISION
 
 
 @section("sumo")
@@ -434,30 +435,30 @@ class SACConfig:
     layers: int = F(2, "hidden layers (LeakyReLU) [-]")
     critics: int = F(2, "Q networks; the critics' target and the actor's loss take their minimum (paper: 2, the twin "
                         "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
-    lr: float = F(0.0, "Adam learning rate of actor, critics and temperature; 0 = the method's: 1e-4 for ours "
-                       "(README: Training), the paper's 3e-4 for vanilla-rl [-]")
-    lr_final: float = F(-1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches "
-                              "at the run's last gradient step, linearly from its first (over the gradient steps "
-                              "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
-                              "paper's; -1 = the method's: 0 for ours (README: Training), 1 for vanilla-rl [-]")
+    lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature (the paper's; ours' training preset: "
+                        "1e-4, README: Training) [-]")
+    lr_final: float = F(1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches "
+                             "at the run's last gradient step, linearly from its first (over the gradient steps "
+                             "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
+                             "paper's; ours' training preset: 0 (README: Training) [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
                                  "reward_scale, so entropy and reward keep the authors' proportion) [-]")
-    alpha_min: float = F(-1.0, "floor of the tuned temperature; -1 = the method's: alpha_init for ours (whose tuning only "
-                               "lowers alpha, so it stays there), none for vanilla-rl (README: Training, the floor's "
-                               "ablations); 0 = none, the paper's [-]")
+    alpha_min: float = F(0.0, "floor of the tuned temperature; 0 = none, the paper's; ours' training preset: "
+                              "alpha_init (its tuning only lowers alpha, so it stays there; README: Training, the "
+                              "floor's ablations) [-]")
     batch_size: int = F(256, "minibatch size [-]")
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
     init_random_steps: int = F(2500, "uniformly random actions before the first update [steps]")
     update_every: int = F(50, "env steps between update rounds [steps]")
-    updates_per_round: int = F(0, "gradient steps per update round; 0 = one per learner transition, i.e. "
-                                   "update_every / decision_every (ours 10, vanilla-rl 50; paper: 50, one per env "
-                                   "step; see README: Training) [-]")
-    decision_every: int = F(0, "env steps each policy action is held (the MPC still replans every step with it); "
+    updates_per_round: int = F(50, "gradient steps per update round (the paper's 50, one per env step; the training "
+                                    "presets: one per learner transition, update_every / decision_every: ours 10, "
+                                    "vanilla-rl 50; see README: Training) [-]")
+    decision_every: int = F(1, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
-                               "policy file keeps it, so evaluation holds alike. 0 = the method's: 5 for ours (a "
-                               "reference held 0.5 s), 1 for vanilla-rl (its controls); paper: 1 [steps]")
+                               "policy file keeps it, so evaluation holds alike. The paper's 1; ours' training "
+                               "preset: 5 (a reference held 0.5 s) [steps]")
     reward_clip: float = F(-math.inf, "rewards below this are clipped to it for the learner; -inf = none, so a "
                                       "collision costs its reward.collision (the paper clips at -5, Sec. IV-D) [-]")
     reward_scale: float = F(0.1, "the learner's rewards are multiplied by this after the clip (paper: 1) [-]")
@@ -482,9 +483,8 @@ class SACConfig:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
                (self.hidden, self.layers))
         _check(self.critics >= 1, "sac.critics", "must be at least 1", self.critics)
-        _check(self.lr >= 0, "sac.lr", "must be > 0, or 0 for the method's", self.lr)
-        _check(self.lr_final == -1 or 0 <= self.lr_final <= 1, "sac.lr_final", "must be in [0, 1], or -1 for the "
-               "method's", self.lr_final)
+        _check(self.lr > 0, "sac.lr", "must be > 0", self.lr)
+        _check(0 <= self.lr_final <= 1, "sac.lr_final", "must be in [0, 1]", self.lr_final)
         _check(0 < self.gamma <= 1, "sac.gamma", "must be in (0, 1]", self.gamma)
         _check(0 < self.tau <= 1, "sac.tau", "must be in (0, 1]", self.tau)
         _check(self.batch_size >= 1, "sac.batch_size", "must be >= 1", self.batch_size)
@@ -494,14 +494,12 @@ class SACConfig:
         _check(all(r in ends for r in reasons), "sac.terminal_reasons",
                f"must be a comma list of {', '.join(ends)}", self.terminal_reasons)
         _check(self.reward_scale > 0, "sac.reward_scale", "must be > 0", self.reward_scale)
-        _check(0 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100], or 0 for the method's",
-               self.decision_every)
-        _check(self.alpha_init > 0 and (self.alpha_min == -1 or 0 <= self.alpha_min <= self.alpha_init), "sac.alpha_min",
-               "need alpha_init > 0 and alpha_min in [0, alpha_init] (0 = no floor) or -1 (the method's)",
-               (self.alpha_init, self.alpha_min))
+        _check(1 <= self.decision_every <= 100, "sac.decision_every", "must be in [1, 100]", self.decision_every)
+        _check(self.alpha_init > 0 and 0 <= self.alpha_min <= self.alpha_init, "sac.alpha_min",
+               "need alpha_init > 0 and alpha_min in [0, alpha_init] (0 = no floor)", (self.alpha_init, self.alpha_min))
         _check(0 <= self.actor_ema < 1, "sac.actor_ema", "must be in [0, 1)", self.actor_ema)
-        _check(self.update_every >= 1 and self.updates_per_round >= 0, "sac.update_every",
-               "need update_every >= 1 and updates_per_round >= 0", (self.update_every, self.updates_per_round))
+        _check(self.update_every >= 1 and self.updates_per_round >= 1, "sac.update_every",
+               "need update_every >= 1 and updates_per_round >= 1", (self.update_every, self.updates_per_round))
 
 
 @section("train")
@@ -513,8 +511,8 @@ class TrainConfig:
     seed: int = F(0, "seed of networks, exploration and training episodes")
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
-    eval_episodes: int = F(0, "episodes per periodic evaluation (validation seeds; they select best_policy); 0 = the "
-                              "method's: 50 for ours (README: Training), 20 for vanilla-rl [-]")
+    eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy); the "
+                               "training presets: 50 for ours (README: Training), 20 for vanilla-rl [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which the "
                                     "finalists (validations at the best success rate, above 0, or within "
@@ -528,13 +526,16 @@ class TrainConfig:
     threads: int = F(1, "torch intra-op threads of the learner; it updates while the workers step, so on 2 cores a "
                         "second thread spins against them (benchmarks/collection.py) [-]")
     stop_at_success: float = F(1.01, "stop early once a periodic evaluation reaches this success rate [-]")
+    logger: Literal["csv", "tensorboard", "wandb", "mlflow"] = F(
+        "csv", "where training metrics go besides metrics.csv and evals.csv (always written): 'csv' nothing more; "
+               "'tensorboard' event files under the run's logs/ (watch live with tensorboard --logdir); 'wandb' / "
+               "'mlflow' offline runs there (pip install -e '.[wandb]' / '.[mlflow]'), through TorchRL's loggers")
 
     def __post_init__(self) -> None:
         _check(self.total_steps >= 1, "train.total_steps", "must be >= 1", self.total_steps)
         _check(1 <= self.workers <= 64, "train.workers", "must be in [1, 64]", self.workers)
         _check(self.keep_checkpoints >= 1, "train.keep_checkpoints", "must be >= 1", self.keep_checkpoints)
-        _check(self.eval_episodes >= 0, "train.eval_episodes", "must be >= 1, or 0 for the method's",
-               self.eval_episodes)
+        _check(self.eval_episodes >= 1, "train.eval_episodes", "must be >= 1", self.eval_episodes)
         _check(self.tiebreak_episodes >= 0, "train.tiebreak_episodes", "must be >= 0", self.tiebreak_episodes)
         _check(0.0 <= self.finalist_margin < 1.0, "train.finalist_margin", "must be in [0, 1)", self.finalist_margin)
         _check(self.eval_every >= 1 and self.checkpoint_every >= 1, "train.eval_every",
@@ -597,30 +598,141 @@ class Config:
 
 
 
-def training_config(cfg: Config) -> Config:
-    """``cfg`` as a training run uses it: ``sac.decision_every`` = 0 resolved to its method's interval
-    (ours 5, vanilla-rl 1), then ``sac.updates_per_round`` = 0 to one update per decision,
-    ``sac.alpha_min`` = -1 to its method's floor (ours ``alpha_init``, vanilla-rl none), and
-    ``reward.collision`` = 0 and ``sac.lr`` = 0 to the method's (ours -300 and 1e-4, vanilla-rl the
-    paper's -100 and 3e-4), ``sac.lr_final`` = -1 and ``train.eval_episodes`` = 0 too (ours a rate decayed
-    to 0 and 50 validation episodes, vanilla-rl a constant rate and 20)."""
-    ours = cfg.train.method == "ours"
-    if not cfg.env.reward.collision:
-        cfg = replace_path(cfg, "env.reward.collision", 3 * PAPER_COLLISION if ours else PAPER_COLLISION)
-    if not cfg.sac.lr:
-        cfg = replace_path(cfg, "sac.lr", 1e-4 if ours else 3e-4)
-    if cfg.sac.lr_final < 0:
-        cfg = replace_path(cfg, "sac.lr_final", 0.0 if ours else 1.0)
-    if not cfg.train.eval_episodes:
-        cfg = replace_path(cfg, "train.eval_episodes", 50 if ours else 20)
-    if cfg.sac.alpha_min < 0:
-        cfg = replace_path(cfg, "sac.alpha_min", cfg.sac.alpha_init if ours else 0.0)
-    if not cfg.sac.decision_every:
-        cfg = replace_path(cfg, "sac.decision_every", 5 if ours else 1)
-    if not cfg.sac.updates_per_round:
-        cfg = replace_path(cfg, "sac.updates_per_round", max(1, round(cfg.sac.update_every / cfg.sac.decision_every)))
-    return cfg
-
-
 #: Fields the CLI does not expose because they are derived from others.
 DERIVED_FIELDS = ("mpc.dt_s", "mpc.ego")
+
+
+def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
+    """The recipe a training run of ``method`` uses for the fields ``given`` (dotted path -> value) does not
+    set. Ours (README: Training): r_coll -300, lr 1e-4 decayed to 0, its temperature floored at alpha_init,
+    a reference held 5 steps, 50 validation episodes; vanilla-rl: the paper's (r_coll -100, constant
+    3e-4, no floor, a decision every step, 20 validation episodes). Either way one gradient step per
+    learner transition (``update_every / decision_every``)."""
+    ours = method == "ours"
+    every = given.get("sac.decision_every", 5 if ours else 1)
+    update_every = given.get("sac.update_every", SACConfig.update_every)
+    return {"env.reward.collision": 3 * PAPER_COLLISION if ours else PAPER_COLLISION,
+            "sac.lr": 1e-4 if ours else 3e-4, "sac.lr_final": 0.0 if ours else 1.0,
+            "sac.alpha_min": given.get("sac.alpha_init", SACConfig.alpha_init) if ours else 0.0,
+            "sac.decision_every": every, "sac.updates_per_round": max(1, round(update_every / every)),
+            "train.eval_episodes": 50 if ours else 20}
+
+
+def make_config(given: Mapping[str, Any], defaults: Mapping[str, Any] | None = None, train: bool = False) -> Config:
+    """The one place a configuration is made: dotted ``given`` values over a command's ``defaults`` and,
+    for a training run (``train``), over its method's :func:`training_preset`; ConfigError otherwise."""
+    values = {**(defaults or {}), **given}
+    if train:
+        values = {**training_preset(values.get("train.method", TrainConfig.method), values), **values}
+    return build(Config, values)
+
+
+#: What a config.json written before the presets held for a value resolved later ("the method's"):
+#: such a file was written by an evaluation, whose environment paid the paper's r_coll and whose learner
+#: settings were unused, so the paper's values stand in.
+LEGACY_SENTINELS = {"env.reward.collision": (0.0, PAPER_COLLISION), "sac.lr": (0.0, 3e-4),
+                    "sac.lr_final": (-1.0, 1.0), "sac.alpha_min": (-1.0, 0.0), "sac.decision_every": (0, 1),
+                    "sac.updates_per_round": (0, 50), "train.eval_episodes": (0, 20)}
+
+
+def config_from_dict(tree: Mapping[str, Any]) -> Config:
+    """The Config of a nested dict as :func:`to_dict` writes it (a run's config.json), strictly: an unknown
+    key or invalid value is a ConfigError. Files from before a field existed read as then: no
+    ``sac.lr_final`` = a constant rate; the values of :data:`LEGACY_SENTINELS`."""
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Mapping[str, Any]) -> None:
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(f"{prefix}{k}.", v)
+            else:
+                flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+
+    walk("", tree)
+    flat.setdefault("sac.lr_final", 1.0)  # a run made before the decay existed learned at a constant rate
+    for path, (old, new) in LEGACY_SENTINELS.items():
+        if flat.get(path) == old:
+            flat[path] = new
+    return build(Config, flat)
+
+
+def _walk(cls: type, prefix: str = ""):
+    """(dotted path, field, type) of every settable leaf of ``cls`` (derived fields excluded)."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}{f.name}"
+        if path in DERIVED_FIELDS:
+            continue
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from _walk(tp, path + ".")
+        else:
+            yield path, f, tp
+
+
+def leaf_fields(cls: type) -> list[tuple[str, dataclasses.Field, Any]]:
+    """(dotted path, field, annotated type) of every settable leaf field of ``cls``."""
+    return list(_walk(cls))
+
+
+def leaf_paths(cls: type) -> list[str]:
+    """Dotted paths of every settable leaf field of ``cls`` (derived fields excluded)."""
+    return [path for path, _, _ in _walk(cls)]
+
+
+def parse_text(tp: Any, text: str) -> Any:
+    """A value of the annotated type ``tp`` from its text form (tuples comma separated; booleans
+    true/false, yes/no, on/off, 1/0); ConfigError (a ValueError) when the text does not parse. The
+    configuration re-checks the value."""
+    origin = typing.get_origin(tp)
+    try:
+        if origin is tuple:
+            (inner, *_) = typing.get_args(tp)
+            return tuple(inner(v) for v in text.split(","))
+        if origin is Literal:
+            return text
+        if tp is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(f"expected true/false, got {text!r}")
+        return tp(text)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def parse_value(cls: type, path: str, text: str) -> Any:
+    """The value of the field ``path`` of ``cls`` from its text (a tuple's parts separated by ':' here, since
+    ',' separates a sweep's values); ConfigError for an unknown path or text that does not parse."""
+    for p, _, tp in _walk(cls):
+        if p == path:
+            return parse_text(tp, text.replace(":", ",") if typing.get_origin(tp) is tuple else text)
+    raise ConfigError(f"{path}: unknown configuration field")
+
+
+def build(cls: type, overrides: Mapping[str, Any], base: Any = None, prefix: str = "") -> Any:
+    """Construct ``cls`` bottom-up from dotted overrides; an unknown key or bad value raises ConfigError."""
+    if not prefix:
+        unknown = sorted(k for k in overrides if k not in set(leaf_paths(cls))
+                         and not any(k == d or k.startswith(d + ".") for d in DERIVED_FIELDS))
+        if unknown:
+            more = f" (and {len(unknown) - 1} more: {', '.join(unknown[1:])})" if len(unknown) > 1 else ""
+            raise ConfigError(f"{unknown[0]}: unknown field of {cls.__name__}{more}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}{f.name}"
+        sub_base = getattr(base, f.name) if base is not None else None
+        if dataclasses.is_dataclass(hints[f.name]) and path not in DERIVED_FIELDS:
+            kwargs[f.name] = build(hints[f.name], overrides, sub_base, path + ".")
+        elif path in overrides:
+            kwargs[f.name] = overrides[path]
+        elif base is not None:
+            kwargs[f.name] = sub_base
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{prefix.rstrip('.') or cls.__name__}: {exc}") from exc

@@ -14,6 +14,7 @@ import pytest
 
 from latent_mpc.cli import main
 from latent_mpc.harness import compare as C
+from latent_mpc import faults as F
 
 SMALL = ["--episode.max-steps", "30", "--trials", "12", "--seed", "40", "--workers", "2",
          "--methods", "vanilla-rl,hard-mpc"]
@@ -37,8 +38,8 @@ def local_run(tmp_path_factory):
 @pytest.mark.slow
 def test_ray_gives_the_local_tables_even_when_a_worker_is_killed(local_run, tmp_path, monkeypatch):
     pytest.importorskip("ray")
-    monkeypatch.setenv(C.FAULT_SEED_ENV, "51")  # trial 11 of 12: the worker running it exits
-    monkeypatch.setenv(C.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    monkeypatch.setenv(F.KILL_SEED_ENV, "51")  # trial 11 of 12: the worker running it exits
+    monkeypatch.setenv(F.MARKER_ENV, str(tmp_path / "killed"))
     out = tmp_path / "cmp"
     assert main(["compare", *SMALL, "--eval.log-steps", "false", "--backend", "ray", "--out", str(out)]) == 0
     assert (tmp_path / "killed").exists()  # a Ray worker process really died mid-run
@@ -118,3 +119,21 @@ def test_a_two_seed_two_setting_sweep_trains_and_evaluates(tmp_path):
     mtimes = {r: (out / r / "policy.pt").stat().st_mtime for r in table.run}
     assert main(args) == 0  # started again: finished runs are kept, not retrained
     assert mtimes == {r: (out / r / "policy.pt").stat().st_mtime for r in table.run}
+
+
+def test_the_pool_still_lists_its_worker_processes():
+    """dispatch.pool_processes reads CPython's private record of a pool's workers (no public API): if a
+    Python release changes it, this fails, not a SIGTERMed comparison that silently leaves its workers."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from latent_mpc.harness.dispatch import pool_processes
+
+    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        pids = set(pool.map(_pid, range(4)))
+        procs = pool_processes(pool)
+        assert procs and {p.pid for p in procs} >= pids and all(p.is_alive() for p in procs)
+
+
+def _pid(_):
+    return os.getpid()

@@ -6,7 +6,7 @@ import pytest
 
 from latent_mpc.cli import build_parser, main
 from latent_mpc.config import (Config, ConfigError, EgoConfig, EnvConfig, MPCConfig, RewardConfig, RoadConfig,
-                               SACConfig, TrafficConfig, replace_path, training_config)
+                               SACConfig, TrafficConfig, make_config, replace_path)
 
 
 @pytest.mark.parametrize("make, field", [
@@ -45,24 +45,22 @@ def test_mpc_step_and_vehicle_come_from_the_env():
     assert cfg.mpc.dt_s == 0.05 and cfg.mpc.ego.wheelbase_m == 3.0
 
 
-def test_the_methods_collision_cost_learning_rate_and_validations_resolve_per_method_and_given_values_stay():
-    def trained(method: str, *given: tuple[str, float]) -> Config:
-        cfg = replace_path(Config(), "train.method", method)
-        for path, value in given:
-            cfg = replace_path(cfg, path, value)
-        return training_config(cfg)
-
-    ours, vanilla = trained("ours"), trained("vanilla-rl")
+def test_the_training_presets_resolve_where_the_config_is_made_and_given_values_stay():
+    ours, vanilla = (make_config({"train.method": m}, train=True) for m in ("ours", "vanilla-rl"))
     assert (ours.env.reward.collision, ours.sac.lr, ours.sac.lr_final, ours.train.eval_episodes) == (
         -300.0, 1e-4, 0.0, 50)  # ours' recipe
+    assert (ours.sac.decision_every, ours.sac.updates_per_round, ours.sac.alpha_min) == (5, 10, ours.sac.alpha_init)
     assert (vanilla.env.reward.collision, vanilla.sac.lr, vanilla.sac.lr_final, vanilla.train.eval_episodes) == (
         -100.0, 3e-4, 1.0, 20)  # the paper's, and 20 validation episodes
-    assert Config().env.reward.collision_cost() == -100.0  # an evaluation's environment pays the paper's
-    assert training_config(ours) == ours  # resolving twice (a resumed run) changes nothing
-    given = trained("ours", ("env.reward.collision", -100.0), ("sac.lr", 3e-4), ("sac.lr_final", 1.0),
-                    ("train.eval_episodes", 20))
+    assert vanilla.sac == Config().sac and Config().env.reward.collision == -100.0  # the defaults are the paper's
+    assert make_config({"train.method": "ours"}) == replace_path(Config(), "train.method", "ours")  # no preset
+    given = make_config({"env.reward.collision": -100.0, "sac.lr": 3e-4, "sac.lr_final": 1.0,
+                         "train.eval_episodes": 20, "sac.decision_every": 2, "sac.alpha_init": 0.05}, train=True)
     assert (given.env.reward.collision, given.sac.lr, given.sac.lr_final, given.train.eval_episodes) == (
         -100.0, 3e-4, 1.0, 20)
+    assert (given.sac.updates_per_round, given.sac.alpha_min) == (25, 0.05)  # derived from what was given
+    with pytest.raises(ConfigError, match="^sac.lr: must be > 0"):  # no sentinel value is left to mean "the method's"
+        make_config({"sac.lr": 0.0})
 
 
 def test_cli_help_documents_every_field_with_units(capsys):
@@ -131,7 +129,7 @@ def test_stored_configs_are_loaded_strictly(tmp_path):
     import json
 
     from latent_mpc.config import to_dict
-    from latent_mpc.harness.train import stored_config
+    from latent_mpc.harness.rundir import stored_config
 
     d = to_dict(Config())
     (tmp_path / "config.json").write_text(json.dumps(d))
@@ -140,6 +138,10 @@ def test_stored_configs_are_loaded_strictly(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(d))
     with pytest.raises(ConfigError, match="^mpc.actuate_suboptimal: unknown field"):
         stored_config(tmp_path)
+    d = to_dict(Config())
+    d["sac"].update(lr=0.0, alpha_min=-1.0)  # a file written before the presets: 0 / -1 meant "the method's"
+    (tmp_path / "config.json").write_text(json.dumps(d))
+    assert stored_config(tmp_path) == Config()
     d = to_dict(Config())
     d["env"]["road"]["lanes"] = 2.5
     (tmp_path / "config.json").write_text(json.dumps(d))

@@ -6,8 +6,7 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from latent_mpc.config import (Config, ConfigError, EnvConfig, EpisodeConfig, MPCConfig, RoadConfig, TrafficConfig,
-                               training_config)
+from latent_mpc.config import (Config, ConfigError, EnvConfig, EpisodeConfig, MPCConfig, RoadConfig, TrafficConfig)
 from latent_mpc.control import HardMPC, MPCInputError, ReferenceMPC, SoftMPC
 from latent_mpc.sim.env import REASONS
 
@@ -96,6 +95,7 @@ def _check_solution(sol, cfg: MPCConfig) -> None:
         assert np.all(np.abs(sol.u[:, 1]) <= e.delta_max_rad + 1e-6)
     else:
         assert sol.status != "Solve_Succeeded" and np.isnan(sol.cost)
+        assert np.isnan(sol.u).all() and np.isnan(sol.x).all()
 
 
 @pytest.fixture(scope="module")
@@ -129,11 +129,11 @@ def test_finite_but_extreme_states_and_z_solve_or_fall_back(planners, x0, z):
 
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory):
-    from latent_mpc.harness.methods import save_policy
+    from latent_mpc.learning.policy import save_policy
     from latent_mpc.learning.sac import SACAgent
 
     cfg = Config()
-    agent = SACAgent(77, np.array([-9.0, -0.75]), np.array([4.5, 0.75]), training_config(cfg).sac, seed=0)
+    agent = SACAgent(77, np.array([-9.0, -0.75]), np.array([4.5, 0.75]), cfg.sac, seed=0)
     path = tmp_path_factory.mktemp("pol") / "vanilla-rl.pt"
     return save_policy(path, agent, "vanilla-rl", cfg, {})
 
@@ -142,7 +142,7 @@ def policy_file(tmp_path_factory):
 @given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0.0, 1.0), st.integers(1, 255)), max_size=4),
        sidecar=st.booleans())
 def test_damaged_policy_files_raise_policy_error(policy_file, tmp_path_factory, cut, flips, sidecar):
-    from latent_mpc.harness.methods import PolicyError, load_policy
+    from latent_mpc.learning.policy import PolicyError, load_policy
 
     data = bytearray(policy_file.read_bytes())
     data = data[: max(1, int(len(data) * cut))] if cut < 1.0 else data
@@ -163,7 +163,7 @@ def test_damaged_policy_files_raise_policy_error(policy_file, tmp_path_factory, 
 
 
 def test_wrong_format_method_or_size_raise_policy_error(policy_file, tmp_path):
-    from latent_mpc.harness.methods import PolicyError, load_policy
+    from latent_mpc.learning.policy import PolicyError, load_policy
 
     cfg = Config()
     with pytest.raises(PolicyError, match="trained for method"):

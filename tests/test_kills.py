@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 import torch
 
-from latent_mpc.atomic import PAUSE_ENV
+from latent_mpc.faults import PAUSE_ENV
 
 CKPT_EVERY, MAX_STEPS = 100, 40
 TRAIN = ["--train.total-steps", "500", "--sac.init-random-steps", "60",

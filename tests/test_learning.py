@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from latent_mpc.cli import main
-from latent_mpc.config import Config, replace_path, training_config
-from latent_mpc.harness.methods import PolicyError, load_policy, policy_config
+from latent_mpc.config import Config, make_config, replace_path
+from latent_mpc.learning.policy import PolicyError, load_policy, policy_config
 from latent_mpc.harness.train import train
 from latent_mpc.learning import checkpoint
 
@@ -20,10 +20,7 @@ TINY = {"train.total_steps": 160, "sac.init_random_steps": 60, "sac.update_every
 
 
 def tiny(method="vanilla-rl", **kw):
-    cfg = Config()
-    for k, v in {**TINY, "train.method": method, **kw}.items():
-        cfg = replace_path(cfg, k, v)
-    return cfg
+    return make_config({**TINY, "train.method": method, **kw}, train=True)
 
 
 def params(run):
@@ -137,9 +134,10 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goa
 
 def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
     from latent_mpc.harness import train as T
+    from latent_mpc import faults as F
 
-    monkeypatch.setenv(T.FAULT_STEP_ENV, "25")
-    monkeypatch.setenv(T.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    monkeypatch.setenv(F.KILL_STEP_ENV, "25")
+    monkeypatch.setenv(F.MARKER_ENV, str(tmp_path / "killed"))
     run = train(tiny(**{"train.workers": 2, "train.total_steps": 240, "train.checkpoint_every": 1000}), tmp_path / "par")
     assert (tmp_path / "killed").exists()
     assert "collection worker died" in caplog.text
@@ -152,7 +150,7 @@ def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
 @pytest.mark.parametrize("method", ["ours", "vanilla-rl"])
 def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
     from latent_mpc.harness.compare import default_policy
-    from latent_mpc.harness.methods import method_env
+    from latent_mpc.methods.registry import method_env
     from latent_mpc.sim import RingRoadEnv
 
     path = default_policy(method)
@@ -177,7 +175,7 @@ def test_tied_validations_are_decided_on_further_validation_seeds(vanilla_run, t
 
     trained, untrained = default_policy("vanilla-rl"), vanilla_run / "best_policy.pt"
     cfg = tiny(**{"env.episode.max_steps": 500, "train.tiebreak_episodes": 2})
-    cfg = policy_config(training_config(cfg), "vanilla-rl", trained)
+    cfg = policy_config(cfg, "vanilla-rl", trained)
 
     def tie(name, *entrants):
         run = tmp_path / name
@@ -263,7 +261,7 @@ def test_a_held_decision_is_one_transition_and_evaluation_holds_it_too(tmp_path)
     assert 120 / 4 <= stored <= 120 / 4 + len(m) + 1
     agent = load_policy(run / "policy.pt", "vanilla-rl", 77, Config())
     assert agent.cfg.decision_every == 4
-    from latent_mpc.harness.methods import PolicyController
+    from latent_mpc.methods.registry import PolicyController
 
     ctl = PolicyController(agent)
     ctl.reset()
@@ -301,7 +299,7 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
 
     from latent_mpc.learning.sac import SACAgent
 
-    sac = replace(training_config(Config()).sac, batch_size=16, critic_norm="layer", lr_final=1.0)
+    sac = replace(make_config({}, train=True).sac, batch_size=16, critic_norm="layer", lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     plain = SACAgent(5, LOW, HIGH, replace(sac, critic_norm="none"), seed=0)
     ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
@@ -324,7 +322,7 @@ def test_more_critics_are_trained_apart_and_the_target_is_their_minimum():
     from latent_mpc.config import ConfigError
     from latent_mpc.learning.sac import SACAgent
 
-    sac = replace(training_config(Config()).sac, batch_size=16, critics=4, lr_final=1.0)
+    sac = replace(make_config({}, train=True).sac, batch_size=16, critics=4, lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     w = agent.loss.qvalue_network_params.flatten_keys()["module.0.weight"]
     assert w.shape[0] == 4 and all(not torch.equal(w[0], w[i]) for i in (1, 2, 3))  # four critics, apart
@@ -367,10 +365,9 @@ def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
 
     rng = np.random.default_rng(0)
     data = _transitions(rng)
-    ours, vanilla = (training_config(replace_path(Config(), "train.method", m)).sac for m in ("ours", "vanilla-rl"))
-    assert ours.alpha_min == ours.alpha_init and vanilla.alpha_min == 0  # the methods' defaults, resolved
-    with pytest.raises(ValueError, match="alpha_min"):  # unresolved, a learner refuses to guess the method
-        SACAgent(5, LOW, HIGH, Config().sac, seed=0)
+    ours, vanilla = (make_config({"train.method": m}, train=True).sac for m in ("ours", "vanilla-rl"))
+    assert ours.alpha_min == ours.alpha_init and vanilla.alpha_min == 0  # the methods' presets
+    assert vanilla == Config().sac  # the defaults are the paper's, which vanilla-rl's preset keeps
     alphas = {}
     for sac in (ours, vanilla):
         agent = SACAgent(5, LOW, HIGH, replace(sac, batch_size=16, lr_final=1.0), seed=0)
@@ -383,11 +380,11 @@ def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
 def test_the_averaged_actor_is_validated_and_saved_while_the_online_actor_learns_as_without_it(tmp_path):
     from dataclasses import replace
 
-    from latent_mpc.harness.methods import save_policy
+    from latent_mpc.learning.policy import save_policy
     from latent_mpc.learning.sac import SACAgent
 
     rate = 0.25
-    sac = replace(training_config(Config()).sac, batch_size=16, actor_ema=rate, lr_final=1.0)
+    sac = replace(make_config({}, train=True).sac, batch_size=16, actor_ema=rate, lr_final=1.0)
     agent, plain = SACAgent(5, LOW, HIGH, sac, seed=0), SACAgent(5, LOW, HIGH, replace(sac, actor_ema=0.0), seed=0)
     rng = np.random.default_rng(0)
     data = _transitions(rng)
@@ -432,7 +429,7 @@ def test_the_learning_rate_decays_linearly_over_its_horizon_and_a_resume_continu
 
     from latent_mpc.learning.sac import SACAgent
 
-    sac = replace(training_config(Config()).sac, batch_size=16, lr_final=0.0)
+    sac = replace(make_config({}, train=True).sac, batch_size=16, lr_final=0.0)
     with pytest.raises(ValueError, match="lr_horizon"):  # a decay without its horizon is refused, not guessed
         SACAgent(5, LOW, HIGH, sac, seed=0).update(1)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0, lr_horizon=4)
@@ -460,7 +457,7 @@ def test_a_run_decays_its_learning_rate_over_the_gradient_steps_of_its_budget(tm
     cfg = tiny(**{"sac.lr_final": 0.5})
     run = train(cfg, tmp_path / "decay")
     m = pd.read_csv(run / "metrics.csv").dropna(subset=["lr"])
-    lr, horizon = training_config(cfg).sac.lr, updates_due(training_config(cfg).sac, TINY["train.total_steps"])
+    lr, horizon = cfg.sac.lr, updates_due(cfg.sac, TINY["train.total_steps"])
     assert (m.lr.diff().dropna() <= 0).all() and m.lr.iloc[0] < lr  # decaying from the first logged episode on
     last = m.updates.iloc[-1] - 1  # the last gradient step before the last episode's end
     assert m.lr.iloc[-1] == pytest.approx(lr * (1 - 0.5 * last / horizon))

@@ -7,7 +7,7 @@ import pytest
 from baselines.vanilla_rl import ControlGuard
 from latent_mpc.cli import main
 from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig
-from latent_mpc.harness.latent_env import LatentMPCEnv
+from latent_mpc.methods.ours import LatentMPCEnv
 
 
 def test_nan_z_falls_back_and_the_episode_continues(make_env):
@@ -95,9 +95,10 @@ def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch,
     import re
 
     from latent_mpc.harness import compare as C
+    from latent_mpc import faults as F
 
-    monkeypatch.setenv(C.FAULT_SEED_ENV, "16")  # trial 11 of 12: the third job
-    monkeypatch.setenv(C.FAULT_MARKER_ENV, str(tmp_path / "killed"))
+    monkeypatch.setenv(F.KILL_SEED_ENV, "16")  # trial 11 of 12: the third job
+    monkeypatch.setenv(F.MARKER_ENV, str(tmp_path / "killed"))
     out = tmp_path / "cmp"
     assert main(["compare", "--episode.max-steps", "20", "--trials", "12", "--seed", "5", "--workers", "2",
                  "--methods", "vanilla-rl", "--policy-vanilla", str(policies[1]), "--out", str(out)]) == 0
@@ -122,7 +123,7 @@ def test_noise_and_transfer_commands(policies, tmp_path):
 def test_goal_state_is_ours_carrot_under_its_cap_and_the_real_goal_for_hard_soft():
     """Ours' MPC tracks a goal at most goal_lookahead_m ahead at the goal speed clipped to its plan cap;
     Hard/Soft-MPC track the episode's goal at the paper's goal speed."""
-    from latent_mpc.harness.mpc_log import goal_state
+    from latent_mpc.methods.common import goal_state
 
     info = {"x_goal_m": 275.0, "ego_frenet": np.array([100.0, 0.5, 0.0, 7.0])}
     cfg = MPCConfig()  # goal 10 m/s, ours' cap 8.5 m/s, lookahead 5 m

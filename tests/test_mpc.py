@@ -197,6 +197,7 @@ def test_fallback_on_infeasible_problem():
     wall = np.array([[8.0, y, 0.0, 0.0, 2.0, 3.6] for y in (-3.5, 0.0, 3.5)])  # all lanes blocked, too close
     bad = hard.solve(x0, np.zeros(2), GOAL, wall)
     assert not bad.success and bad.status != "Solve_Succeeded"
+    assert np.isnan(bad.u).all() and np.isnan(bad.x).all() and np.isnan(bad.cost)  # nothing to actuate by mistake
     follower = PlanFollower(EgoConfig())
     good = ReferenceMPC(MPCConfig()).solve(x0, np.zeros(2), GOAL, Z0)
     u, src = follower.control(good)
@@ -209,6 +210,17 @@ def test_fallback_on_infeasible_problem():
     assert follower.counts["shifted"] == 49 and follower.counts["stop"] == 12
 
 
+def test_an_acceptable_level_exit_of_ipopt_is_not_convergence():
+    """IPOPT stopping at its 'acceptable' tolerances (asked to here, after one acceptable iterate) is
+    reported with its status and never actuated."""
+    cfg = MPCConfig(solver="paper", tol=1e-30, ipopt_extra=";".join(
+        f"{k}=1e20" for k in ("acceptable_tol", "acceptable_constr_viol_tol", "acceptable_dual_inf_tol",
+                               "acceptable_compl_inf_tol", "acceptable_obj_change_tol")) + ";acceptable_iter=1")
+    sol = ReferenceMPC(cfg).solve(np.array([0.0, 0.5, 0.0, 4.0]), np.zeros(2), GOAL, Z0)
+    assert sol.status == "ipopt: Solved_To_Acceptable_Level" and not sol.success
+    assert np.isnan(sol.u).all() and PlanFollower(EgoConfig()).control(sol)[1] == "stop"
+
+
 def test_golden_closed_loop(paper):
     """A short closed loop (paper solver, Euler) against stored numbers."""
     x, u = np.array([0.0, 0.5, 0.02, 4.0]), np.zeros(2)
@@ -216,6 +228,7 @@ def test_golden_closed_loop(paper):
     traj = []
     for _ in range(5):
         sol = paper.solve(x, u, GOAL, z)
+        assert sol.success  # only a converged plan is actuated
         u = sol.u[0]
         x = bicycle_step(x, u, paper.cfg.ego, paper.cfg.dt_s)
         traj.append(np.r_[x, u])

@@ -1,8 +1,8 @@
 """What reaches the actuator: a converged plan or a fallback, never a non-converged iterate.
 
 A converged solve is actuated ('mpc'). After a solve that did not converge the shifted previous
-converged plan is used for as long as it lasts ('shifted'), then a safe stop: full brake, straight
-wheels ('stop'). Every kind is counted.
+converged plan is used for as long as it lasts ('shifted'), then the vehicle's safe stop
+(``EgoConfig.safe_stop``: full brake, straight wheels; 'stop'). Every kind is counted.
 """
 
 from __future__ import annotations
@@ -37,4 +37,4 @@ class PlanFollower:
             self.counts["shifted"] += 1
             return self.plan[self.index].copy(), "shifted"
         self.counts["stop"] += 1
-        return np.array([self.ego.a_min_mps2, 0.0]), "stop"
+        return np.array(self.ego.safe_stop), "stop"

@@ -75,19 +75,27 @@ def preset(cfg: MPCConfig) -> Preset:
 
 @dataclass
 class MPCSolution:
-    """One solve: plan, optimal cost, solver verdict and timing. Only a converged plan is actuated."""
+    """One solve: plan, optimal cost, solver verdict and timing. Only a converged plan is actuated: a solve
+    that did not converge (IPOPT's "Solved_To_Acceptable_Level" included) returns NaN ``u``, ``x`` and
+    ``cost``, so its iterate cannot be actuated by mistake."""
 
-    u: np.ndarray  # (N, 2) controls (a [m/s^2], delta [rad])
-    x: np.ndarray  # (N+1, 4) states (x [m], y [m], psi [rad], v [m/s]) in the centerline frame
-    cost: float  # objective (unscaled) of the returned plan
-    success: bool  # the solver converged to its tolerance
-    status: str  # "Solve_Succeeded" or the solver's own failure status
+    u: np.ndarray  # (N, 2) controls (a [m/s^2], delta [rad]); NaN unless success
+    x: np.ndarray  # (N+1, 4) states (x [m], y [m], psi [rad], v [m/s]) in the centerline frame; NaN unless success
+    cost: float  # objective (unscaled) of the returned plan; NaN unless success
+    success: bool  # the solver converged to its requested tolerance
+    status: str  # "Solve_Succeeded" or the solver's own status ("<plugin>: <return_status>")
     iterations: int  # solver iterations, all starts together
     solve_time_s: float  # wall time of the solver calls alone
     starts: int = 1  # initial guesses tried (a failed first start is retried from the other one)
     x_ref: np.ndarray | None = None  # (4,) absolute reference state (ours)
     q_ref: np.ndarray | None = None  # (4,) reference weights Q_ref = z_Q * Q_x (ours)
     inputs_clipped: bool = False  # z or x0 were outside their ranges and were clipped
+
+
+def converged(stats: dict) -> bool:
+    """Whether a solver's ``stats()`` say it converged to the requested tolerance: CasADi reports
+    ``success`` for IPOPT's "Solved_To_Acceptable_Level" too, which here is a failure."""
+    return bool(stats.get("success", False)) and stats.get("return_status") != "Solved_To_Acceptable_Level"
 
 
 def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -359,16 +367,19 @@ class _Planner:
             stats = self._solver.stats()
             iterations += int(stats.get("iter_count", 0))
             w = np.array(res["x"]).reshape(-1)
-            if bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))):
+            if converged(stats) and bool(np.all(np.isfinite(w))):
                 cost = float(self._cost(w, p))
                 if best is None or cost < best[0]:
                     best = (cost, w)
             elif best is None:
                 status = f"{self.plugin}: {stats.get('return_status', 'failed')}"
         ok = best is not None
-        cost, w = best if ok else (np.nan, w)
-        X, U = (np.array(a) for a in self._traj(w, p))
-        X = X + shift
+        if ok:
+            cost, w = best
+            X, U = (np.array(a) for a in self._traj(w, p))
+            X = X + shift
+        else:
+            cost, X, U = np.nan, np.full((self.N + 1, NX), np.nan), np.full((self.N, NU), np.nan)
         self._warm_u = U.copy() if ok else None
         status = "Solve_Succeeded" if ok else status
         return MPCSolution(u=U, x=X, cost=cost, success=ok, status=status, iterations=iterations,

@@ -1,7 +1,7 @@
 """Seeded closed loops that measure how an MPC converges (shared by benchmarks/mpc_solvers.py and the tests).
 
 The state is stepped by the MPC's own bicycle model (speed kept in bounds) under each solve's first control (a
-non-converged solve brakes), so a preset is measured on the problems its own plans lead to.
+non-converged solve applies the vehicle's safe stop), so a preset is measured on the problems its own plans lead to.
 Imports numpy and the control layer only.
 """
 
@@ -13,7 +13,6 @@ from latent_mpc.config import MPCConfig
 from latent_mpc.control.mpc import ReferenceMPC
 
 GOAL_M = 275.0  # [m] goal distance ahead of the start, as in an episode
-_BRAKE = np.array([-4.0, 0.0])  # [m/s^2, rad] what a closed loop applies after a failed solve
 
 
 CRUISE_Z = np.array([10.0, 0.0, 0.0, 8.0, 1.0, 1.0, 1.0, 1.0])  # a lane-keeping z: 10 m ahead, centre, 8 m/s
@@ -56,7 +55,7 @@ def closed_loop(m: ReferenceMPC, zs: list[np.ndarray], paper: ReferenceMPC | Non
             r["ok_paper"].append(b.success)
             if b.success and s.success:
                 r["gap"].append((s.cost - b.cost) / abs(b.cost))
-        u = s.u[0] if s.success else _BRAKE
+        u = s.u[0] if s.success else np.array(m.cfg.ego.safe_stop)
         x = m.model_step(x, u)
         goal[0] = max(goal[0], x[0] + 50.0)
     return {k: np.array(v) for k, v in r.items()}
@@ -78,7 +77,7 @@ def safety_loop(m, steps: int) -> dict:
         s = m.solve(x, u, goal, obs)
         for k, v in (("t", s.solve_time_s), ("it", s.iterations), ("ok", s.success), ("starts", s.starts)):
             r[k].append(v)
-        u = s.u[0] if s.success else _BRAKE
+        u = s.u[0] if s.success else np.array(m.cfg.ego.safe_stop)
         x = m.model_step(x, u)
         obs[:, 0] += obs[:, 3] * m.cfg.dt_s
         goal[0] = max(goal[0], x[0] + 50.0)

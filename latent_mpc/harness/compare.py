@@ -11,22 +11,22 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from latent_mpc.atomic import replacing, write_text
+from latent_mpc.atomic import replacing, sha256_file, write_text
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
+from latent_mpc import faults
 from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
-from latent_mpc.harness.methods import (USES_ORACLE, ObservationNoise, controller, load_policy, method_env,
-                                        policy_config, policy_interface)
+from latent_mpc.learning.policy import load_policy, policy_config, policy_interface
+from latent_mpc.methods.registry import USES_ORACLE, ObservationNoise, controller, method_env
 from latent_mpc.harness.progress import Progress
-from latent_mpc.harness.rundir import REPO, new_run_dir, write_run_info
+from latent_mpc.harness.rundir import REPO, new_run_dir, stored_config, write_run_info
 from latent_mpc.harness.stats import wilson
 
 log = logging.getLogger(__name__)
@@ -40,18 +40,6 @@ TRANSFER_EGO = {"length_m": 5.1, "width_m": 2.0, "wheelbase_m": 3.05, "throttle_
                 "brake_gain_mps2": 7.0}
 
 _WORKER: dict = {}  # per-process cache: the one environment of this process
-#: Fault injection (tests): a worker process exits once when it reaches this trial seed; the marker
-#: file records that it happened, so the restarted pool runs the trial normally.
-FAULT_SEED_ENV, FAULT_MARKER_ENV = "LATENT_MPC_FAULT_KILL_SEED", "LATENT_MPC_FAULT_MARKER"
-
-
-def _fault_injection(seed: int) -> None:
-    marker = os.environ.get(FAULT_MARKER_ENV)
-    if os.environ.get(FAULT_SEED_ENV) == str(seed) and marker and not Path(marker).exists():
-        Path(marker).write_text("killed")
-        os._exit(3)
-
-
 def default_policy(method: str) -> Path:
     """Shipped policy of a trainable method."""
     return POLICY_DIR / f"{method}.pt"
@@ -95,7 +83,7 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
     rows = []
     for j, s in enumerate(seeds):
-        _fault_injection(s)
+        faults.before_trial(s)
         row = run_episode(env, ctl, s, first_index + j, logger)
         row["method"] = method
         rows.append(row)
@@ -112,9 +100,11 @@ def _policy_files(methods: list[str], policies: dict[str, str | None]) -> dict[s
     return {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
 
 
-def _interfaces(policies: dict[str, str]) -> dict[str, dict]:
-    """For the run's record: the fields each learned method's trials take from its policy file."""
-    return {m: policy_interface(m, path) for m, path in policies.items()}
+def _policy_record(policies: dict[str, str]) -> dict[str, dict]:
+    """For the run's record: each learned method's policy file, its sha256 and the fields its trials take
+    from it."""
+    return {"policies": policies, "policy_sha256": {m: sha256_file(path) for m, path in policies.items()},
+            "policy_interfaces": {m: policy_interface(m, path) for m, path in policies.items()}}
 
 
 def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None], label: str = "trials",
@@ -216,8 +206,6 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
     """
     if resume:
         run = Path(resume)
-        from latent_mpc.harness.train import stored_config
-
         info = json.loads((run / "run.json").read_text())
         where = {path: getattr(cfg.eval, path.split(".")[1]) for path in RESUME_MAY_CHANGE}
         cfg = stored_config(run)
@@ -231,8 +219,7 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
                 raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
         run = new_run_dir("compare", cfg.eval.seed, out)
         policies = _policy_files(methods, policies)
-        write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, "policies": policies,
-                                                  "policy_interfaces": _interfaces(policies)})
+        write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, **_policy_record(policies)})
     rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
     table = summarize(rows, cfg.eval.seed)
     _write(run, rows, steps, veh, table, {})
@@ -246,8 +233,7 @@ def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dic
     """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
     run = new_run_dir(kind, cfg.eval.seed, out)
     used = _policy_files(methods, policies)
-    write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, "policies": used,
-                                              "policy_interfaces": _interfaces(used), **extra})
+    write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, **_policy_record(used), **extra})
     all_rows, tables = [], []
     for label, overrides in variants:
         c = replace_path(cfg, "eval.log_steps", False)

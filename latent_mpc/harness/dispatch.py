@@ -129,12 +129,24 @@ def _run_pool(jobs: list[Job], workers: int, retries: int, finished) -> None:
                 raise
 
 
+def pool_processes(pool: cf.ProcessPoolExecutor) -> list:
+    """The worker processes of a running pool. No public API lists them; CPython (3.8 to 3.13 at least)
+    keeps ``_processes`` (pid -> Process), read here alone and checked by
+    ``test_the_pool_still_lists_its_worker_processes``, which fails loudly if a Python release changes it."""
+    procs = getattr(pool, "_processes", None)
+    if procs is None:
+        log.warning("[jobs] this Python's ProcessPoolExecutor keeps no _processes: running workers are left to "
+                    "finish their job")
+        return []
+    return list(procs.values())
+
+
 def _abandon(pool: cf.ProcessPoolExecutor) -> None:
     """Stop a pool now: leaving its ``with`` block waits for every submitted job, so a SIGTERM (SystemExit), a
     Ctrl-C or a job's own error would otherwise return only once the whole queue had run (measured: a SIGTERMed
     100-trial noise level kept its two workers busy for minutes). Queued jobs are cancelled and running ones
     killed; they are unfinished, and a ``JobStore`` keeps every finished one."""
-    workers = list((getattr(pool, "_processes", None) or {}).values())  # CPython's record of them; shutdown drops it
+    workers = pool_processes(pool)  # shutdown drops the pool's record of them
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in workers:
         proc.terminate()

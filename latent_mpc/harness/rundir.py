@@ -1,4 +1,4 @@
-"""Run directories that describe themselves: resolved config, seed, git revision, package versions."""
+"""Run directories that describe themselves: resolved config, seed, git revision, package versions, machine."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from latent_mpc.atomic import write_text
-from latent_mpc.config import to_dict
+from latent_mpc.atomic import sha256_file, write_text
+from latent_mpc.config import Config, config_from_dict, to_dict
 
 REPO = Path(__file__).resolve().parents[2]
 RUNS = REPO / "runs"
@@ -75,3 +75,23 @@ def write_run_info(path: Path, cfg: Any, seed: int, extra: dict[str, Any] | None
             "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     info.update(extra or {})
     write_text(path / "run.json", json.dumps(info, indent=2, default=str))
+
+
+def record_inputs(run: Path, files: list[Path], key: str) -> None:
+    """Add the sha256 of each file a run read (a policy, a checkpoint's files) to its run.json under ``key``."""
+    info = json.loads((run / "run.json").read_text())
+    info.setdefault(key, {}).update({str(f): sha256_file(f) for f in files})
+    write_text(run / "run.json", json.dumps(info, indent=2, default=str))
+
+
+class RunDirError(RuntimeError):
+    """A run directory that cannot be continued or read; the message names the file."""
+
+
+def stored_config(run: Path) -> Config:
+    """The Config a run directory was made with (its config.json); unknown or invalid keys are a ConfigError."""
+    try:
+        tree = json.loads((Path(run) / "config.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunDirError(f"{Path(run) / 'config.json'} is missing or unreadable: {exc}") from exc
+    return config_from_dict(tree)

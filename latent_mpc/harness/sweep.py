@@ -18,8 +18,7 @@ import numpy as np
 import pandas as pd
 
 from latent_mpc.atomic import replacing
-from latent_mpc.cliargs import parse_value
-from latent_mpc.config import Config, ConfigError, replace_path
+from latent_mpc.config import Config, ConfigError, make_config, parse_value, replace_path
 from latent_mpc.harness.compare import evaluate_methods, release_env
 from latent_mpc.harness.dispatch import Job, run_jobs, session
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
@@ -100,20 +99,25 @@ def _evaluate(runs: list, method: str) -> list[dict]:
     return rows
 
 
-def sweep(cfg: Config, method: str, seeds: list[int], settings: dict[str, list[str]], out: str | Path | None) -> Path:
-    """Train every combination of ``settings`` x ``seeds``, evaluate each final and selected policy on
-    ``eval.trials`` trials from ``eval.seed``, write sweep.csv and aggregate.csv."""
-    base = replace_path(cfg, "train.method", method)
+def sweep(given: dict, method: str, seeds: list[int], settings: dict[str, list[str]], out: str | Path | None,
+          defaults: dict | None = None) -> Path:
+    """Train every combination of ``settings`` x ``seeds`` (each run's configuration made from ``given``,
+    its setting and seed over ``defaults`` and the method's training preset), evaluate each final and
+    selected policy on ``eval.trials`` trials from ``eval.seed`` (without the training preset, as a
+    comparison does), write sweep.csv and aggregate.csv."""
+    given = {**given, "train.method": method}
+    base = make_config(given, defaults)
     combos = [dict(zip(settings, values)) for values in itertools.product(*settings.values())] or [{}]
-    configs: list[tuple[dict, Config]] = []  # every setting checked before anything is written
+    configs: list[tuple[dict, dict]] = []  # every setting checked before anything is written
     for setting in combos:
-        c = base
+        values = dict(given)
         for path, text in setting.items():
             try:
-                c = replace_path(c, path, parse_value(Config, path, text))
+                values[path] = parse_value(Config, path, text)
+                make_config(values, defaults, train=True)
             except ValueError as exc:  # a ConfigError, or a value its type cannot parse
                 raise ConfigError(f"--set {path}={text}: {exc}") from exc
-        configs.append((setting, c))
+        configs.append((setting, values))
     if out and (Path(out) / "run.json").exists():  # the same sweep started again: finish what is missing
         root = Path(out)
         log.info(f"[sweep] continuing {root}: finished runs are kept, interrupted ones resume")
@@ -121,10 +125,11 @@ def sweep(cfg: Config, method: str, seeds: list[int], settings: dict[str, list[s
         root = new_run_dir("sweep", seeds[0], out)
         write_run_info(root, base, seeds[0], {"kind": "sweep", "method": method, "seeds": seeds,
                                               "settings": settings})
-    runs = [(st, sd, replace_path(c, "train.seed", sd), str(root / _run_name(method, st, sd)))
-            for st, c in configs for sd in seeds]
+    grid = [(st, sd, {**v, "train.seed": sd}, str(root / _run_name(method, st, sd))) for st, v in configs for sd in seeds]
+    runs = [(st, sd, make_config(v, defaults), r) for st, sd, v, r in grid]
     ev = base.eval
-    jobs = [Job(Path(r).name, _train_job, (c, r), cpus=c.train.workers + 1) for _, _, c, r in runs]
+    jobs = [Job(Path(r).name, _train_job, (make_config(v, defaults, train=True), r), cpus=base.train.workers + 1)
+            for _, _, v, r in grid]
     log.info(f"[sweep] {len(jobs)} training run(s) on the {ev.backend} backend")
     with session(ev.backend, ev.workers, ev.ray_address):  # one Ray session for the trainings and evaluations
         run_jobs(jobs, ev.backend, ev.workers, ev.ray_address, ev.retries,

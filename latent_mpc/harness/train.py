@@ -27,7 +27,6 @@ import dataclasses
 import json
 import logging
 import math
-import os
 import shutil
 import time
 from pathlib import Path
@@ -38,15 +37,19 @@ import numpy as np
 import torch
 
 from latent_mpc.atomic import replacing
-from latent_mpc.config import Config, replace_path, training_config
-from latent_mpc.harness.episodes import rates
-from latent_mpc.harness.methods import USES_ORACLE, copy_policy, method_env, save_policy
+from latent_mpc.config import Config, ConfigError, replace_path
+from latent_mpc import faults
 from latent_mpc.harness import stopping
+from latent_mpc.harness.compare import evaluate_methods
+from latent_mpc.harness.episodes import rates
 from latent_mpc.harness.progress import Progress
-from latent_mpc.harness.rundir import new_run_dir, write_run_info
+from latent_mpc.harness.rundir import new_run_dir, record_inputs, stored_config, write_run_info
 from latent_mpc.harness.selection import is_finalist, tiebreak_winner
 from latent_mpc.learning import checkpoint
+from latent_mpc.learning.hold import DecisionHold
+from latent_mpc.learning.policy import copy_policy, save_policy
 from latent_mpc.learning.sac import SACAgent
+from latent_mpc.methods.registry import USES_ORACLE, method_env
 from latent_mpc.sim import RingRoadEnv
 
 log = logging.getLogger(__name__)
@@ -98,8 +101,6 @@ TIEBREAKS = ["round", "step", "episodes", "seed", "validation_success_rate", "su
 def validate(cfg: Config, policy: Path, seed: int, episodes: int, label: str = "validation episodes") -> dict:
     """The deterministic ``policy`` on the validation seeds ``seed`` + i, spread over ``train.workers``
     processes as a comparison's trials are: rates and means."""
-    from latent_mpc.harness.compare import evaluate_methods
-
     tc = cfg.train
     ev = dataclasses.replace(cfg.eval, trials=episodes, seed=seed, workers=tc.workers, noise_pct=0.0,
                              log_steps=False, backend="local")
@@ -180,8 +181,16 @@ def _account(st: dict, reward: float, mlog: dict, i: int) -> None:
         st["converged"] += int(bool(mlog["mpc_success"][i]))
 
 
-class _Collector:
-    """Steps ``train.workers`` envs, each in its own process (one vector env for any number), with one policy.
+class Batch(NamedTuple):
+    """What one collection step gives the learner and the logs."""
+
+    transitions: tuple  # (observations, actions, discounted returns, next observations, terminal flags)
+    rows: list[dict]  # metrics.csv rows of the episodes that ended
+
+
+class Collector:
+    """Steps ``train.workers`` envs, each in its own process (one vector env for any number), through the
+    decision hold (:class:`~latent_mpc.learning.hold.DecisionHold`), with one policy.
 
     Episodes are numbered in the order they start and episode ``k`` is seeded ``episode_seed(run
     seed, k)``, so collection depends only on the run seed. :meth:`cut` abandons the episodes in flight
@@ -195,11 +204,15 @@ class _Collector:
         self.workers = cfg.train.workers
         self.seed, self.episode = seed, next_episode  # episode: the index the next started episode gets
         self.restarts = 0
-        self.vec = None
+        self.vec: DecisionHold | None = None
         self._stats: list[dict] = []
-        self.obs = None
         self._sent: Exception | None = None  # a failure of the last send(), raised by receive()
         self._terminal = set(cfg.sac.terminal_reasons.split(","))
+
+    @property
+    def obs(self) -> np.ndarray:
+        """The latest observation of every env."""
+        return self.vec.obs
 
     def _reset(self, mask: np.ndarray) -> None:
         """Start the next episodes in the envs of ``mask`` (the others keep running)."""
@@ -208,37 +221,43 @@ class _Collector:
             seeds[i] = episode_seed(self.seed, self.episode)
             self._stats[i] = _new_stats(seeds[i], self.episode)
             self.episode += 1
-        obs, _ = self.vec.reset(seed=seeds, options={"reset_mask": mask})
-        self.obs = np.where(mask[:, None], obs, self.obs) if self.obs is not None else obs
+        self.vec.reset(seed=seeds, options={"reset_mask": mask})
 
     def start(self) -> None:
         """Start the worker processes and one episode in each."""
         fns = [self.make_env] * self.workers
-        self.vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+        vec = gym.vector.AsyncVectorEnv(fns, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+        self.vec = DecisionHold(vec, self.cfg.sac.decision_every, self.cfg.sac.gamma)
         self._stats = [{} for _ in range(self.workers)]
-        self.obs = None
         self._reset(np.ones(self.workers, dtype=bool))
 
     def cut(self) -> None:
         """Abandon the episodes in flight (not logged) and start the next ones."""
         self._reset(np.ones(self.workers, dtype=bool))
 
-    def send(self, actions: np.ndarray) -> None:
-        """Start one step of every env; the workers run it while this process goes on (the learner
-        updates meanwhile). :meth:`receive` collects it. Needs :meth:`start`."""
+    def send(self, decide) -> None:
+        """Start one step of every env, ``decide(observations)`` giving the actions of those whose hold ran
+        out; the workers run it while this process goes on (the learner updates meanwhile). :meth:`receive`
+        collects it. Starts the workers first if needed."""
+        if self.vec is None:
+            self.start()
+        need = self.vec.needs_decision
+        actions = self.vec.held.copy()
+        if need.any():
+            actions[need] = decide(self.obs[need])
         try:
             self.vec.step_async(actions)
             self._sent = None
         except WORKER_ERRORS as exc:  # reported by receive(), which restarts the pool
             self._sent = exc
 
-    def receive(self):
-        """The step :meth:`send` started: (rewards, next_obs, terminal, done, finished episode rows), or
-        None when a worker died (the pool is restarted; the episodes in flight are lost)."""
+    def receive(self) -> Batch | None:
+        """The step :meth:`send` started, or None when a worker died (the pool is restarted; the episodes in
+        flight are lost)."""
         try:
             if self._sent is not None:
                 raise self._sent
-            nxt, r, term, trunc, info = self.vec.step_wait()
+            _, r, term, trunc, info = self.vec.step_wait()
         except WORKER_ERRORS as exc:
             log.error("[train] a collection worker died (%s: %s); restarting %d workers", type(exc).__name__, exc,
                       self.workers)
@@ -261,10 +280,11 @@ class _Collector:
                 reason = str(info["reason"][i])
                 terminal[i] = reason in self._terminal
                 rows.append(self._row(reason, float(info["mean_speed_mps"][i]), st))
-        self.obs = nxt
+        tr = info["transitions"]
         if done.any():
             self._reset(done)
-        return r, nxt, terminal, done, rows
+        return Batch((tr["observation"], tr["action"], tr["return"], tr["next_observation"], terminal[tr["mask"]]),
+                     rows)
 
     @staticmethod
     def _row(reason: str, mean_speed_mps: float, st: dict) -> dict:
@@ -284,32 +304,15 @@ class _Collector:
             self.vec = None
 
 
-#: Fault injection (tests): a collection worker exits after this many steps, once (marker file).
-FAULT_STEP_ENV, FAULT_MARKER_ENV = "LATENT_MPC_FAULT_KILL_STEP", "LATENT_MPC_FAULT_MARKER"
-
-
-class _DieOnce(gym.Wrapper):
-    def __init__(self, env: gym.Env, after: int, marker: Path):
-        super().__init__(env)
-        self.left, self.marker = after, marker
-
-    def step(self, action):
-        self.left -= 1
-        if self.left <= 0 and not self.marker.exists():
-            self.marker.write_text("killed")
-            os._exit(3)
-        return self.env.step(action)
-
-
 def _make_method_env(cfg: Config):
     """A picklable factory: the method's env in whichever process calls it (no oracle for the learned methods)."""
-    env = method_env(cfg.train.method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[cfg.train.method]), cfg.mpc)
-    if os.environ.get(FAULT_STEP_ENV) and os.environ.get(FAULT_MARKER_ENV):
-        env = _DieOnce(env, int(os.environ[FAULT_STEP_ENV]), Path(os.environ[FAULT_MARKER_ENV]))
-    return env
+    return faults.collection_env(method_env(cfg.train.method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[cfg.train.method]),
+                                            cfg.mpc))
 
 
-class _EnvFactory:
+class EnvFactory:
+    """The training env of ``cfg`` for each collection worker (picklable)."""
+
     def __init__(self, cfg: Config):
         self.cfg = cfg
 
@@ -317,154 +320,238 @@ class _EnvFactory:
         return _make_method_env(self.cfg)
 
 
-def train(cfg: Config | None = None, out: str | Path | None = None, resume: str | Path | None = None,
-          total_steps: int | None = None) -> Path:
-    """Train ``cfg`` into ``out``, or continue the run ``resume`` from its newest verified checkpoint.
+class TrainLogs:
+    """metrics.csv (one row per training episode), evals.csv and tiebreaks.csv of a run, plus the
+    ``train.logger`` that mirrors them live (TorchRL's CSV, TensorBoard, wandb or MLflow logger under
+    ``run/logs``). A resume rewinds the CSVs to its checkpoint: rows written after it are collected
+    again."""
 
-    A resumed run uses the configuration stored with it; ``total_steps`` (given explicitly) is the
-    one setting it may change, and the change is printed.
-    """
-    if resume:
-        run = Path(resume)
-        ck = checkpoint.latest(run / "checkpoints")  # raises CheckpointError naming the files
-        cfg = stored_config(run)
-        log.info(f"[train] --resume uses the configuration stored in {run}/config.json")
-        if total_steps is not None and total_steps != cfg.train.total_steps:
-            log.info(f"[train] the budget changes from {cfg.train.total_steps} to {total_steps} env steps "
-                     "(--train.total-steps)")
-            cfg = replace_path(cfg, "train.total_steps", total_steps)
-    elif cfg is None:
-        raise ValueError("train() needs a config, or a run directory to resume")
-    cfg = training_config(cfg)
-    tc = cfg.train
-    torch.set_num_threads(tc.threads)
-    if not resume:
-        run = new_run_dir(f"train-{tc.method}", tc.seed, out)
-        write_run_info(run, cfg, tc.seed, {"kind": "train", "method": tc.method})
-    factory = _EnvFactory(cfg)
-    collector = _Collector(cfg, factory, tc.seed, 0)
-    spaces = probe_spaces(factory)
-    agent = new_agent(cfg, spaces, tc.seed)
-    low, high, obs_dim = spaces.low, spaces.high, spaces.obs_dim
-    rng = np.random.default_rng(tc.seed)
-    step, wall0, next_eval, next_ckpt, best = 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0
-    if resume:
-        parts, meta = checkpoint.load(ck)
-        agent.load_state(parts)
-        rng.bit_generator.state = parts["rng"]["numpy"]
-        torch.set_rng_state(parts["rng"]["torch"])
-        step, collector.episode, wall0 = meta["step"], meta["episode"], meta["wall_s"]
-        next_eval, next_ckpt, best = meta["next_eval"], meta["next_ckpt"], meta.get("best_success", -1.0)
-        log.info(f"[train] resumed {run} at step {step} (episode {collector.episode}) from {ck.name}")
-    metrics = CsvLog(run / "metrics.csv", METRICS)
-    evals = CsvLog(run / "evals.csv", EVALS)
-    ties = CsvLog(run / "tiebreaks.csv", TIEBREAKS)
-    if resume:  # rows written after the checkpoint are collected again: drop them
-        dropped = metrics.keep(lambda r: int(r["episode"]) < collector.episode)
-        dropped += evals.keep(lambda r: int(r["step"]) <= step)
+    def __init__(self, run: Path, cfg: Config, resumed: "Clock | None" = None):
+        self.metrics = CsvLog(run / "metrics.csv", METRICS)
+        self.evals = CsvLog(run / "evals.csv", EVALS)
+        self.ties = CsvLog(run / "tiebreaks.csv", TIEBREAKS)
+        self.live = live_logger(cfg.train.logger, run)
+        if resumed is not None:
+            self._rewind(run, resumed.step, resumed.episode)
+
+    def _rewind(self, run: Path, step: int, episode: int) -> None:
+        """Drop what was written after the checkpoint at ``step`` (next episode ``episode``)."""
+        dropped = self.metrics.keep(lambda r: int(r["episode"]) < episode)
+        dropped += self.evals.keep(lambda r: int(r["step"]) <= step)
         for p in (run / "tied").glob("step_*"):  # ties found after the checkpoint are found again
             if int(p.stem[5:]) > step:
                 p.unlink()
         pending = len(tied_policies(run)) > 1  # a tie-break round cut off at this step is run again
-        dropped += ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not pending))
+        dropped += self.ties.keep(lambda r: int(r["round"]) < step or (int(r["round"]) == step and not pending))
         if dropped:
             log.info(f"[train] dropped {dropped} log row(s) written after the checkpoint")
-    progress = Progress(tc.total_steps, "train steps", every_s=5.0, done=step)
-    t_start = time.perf_counter() - wall0
-    losses: dict[str, float] = {}
-    ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
-    recent: list[bool] = []
-    saved = step if resume else -1  # step of the newest checkpoint
-    n, hold, gamma = tc.workers, cfg.sac.decision_every, cfg.sac.gamma
-    held = np.zeros((n, len(low)), dtype=np.float32)  # each worker's current decision ...
-    left = np.zeros(n, dtype=int)  # ... the env steps it is still held for (0: decide now) ...
-    start_obs, ret, disc = np.zeros((n, obs_dim), dtype=np.float32), np.zeros(n), np.ones(n)  # ... its transition
-    with stopping.deferred():  # a SIGTERM waits for the next iteration or, after the last, the final save
-        try:
-            while step < tc.total_steps:
-                stopping.checkpoint()  # a SIGTERM that arrived during the last iteration stops here
-                if collector.vec is None:
-                    collector.start()
-                    left[:] = 0  # a (re)started pool begins new episodes: decide afresh
-                need = left == 0
-                if need.any():
-                    if step < cfg.sac.init_random_steps:
-                        held[need] = rng.uniform(low, high, size=(int(need.sum()), len(low)))
-                    else:
-                        held[need] = agent.act(collector.obs[need].reshape(-1, obs_dim), deterministic=False)
-                    start_obs[need], ret[need], disc[need], left[need] = collector.obs[need], 0.0, 1.0, hold
-                collector.send(held)
-                owed = updates_due(cfg.sac, step) - agent.updates  # on the data so far, while the workers step
-                if owed > 0:
-                    losses = agent.update(owed) or losses
-                out_step = collector.receive()
-                if out_step is None:
-                    left[:] = 0
-                    continue
-                r, o2, terminal, done, rows = out_step
-                ret += disc * r
-                disc *= gamma
-                left -= 1
-                fin = (left == 0) | done
-                if fin.any():  # a decision's transition ends: after its held steps, or with its episode
-                    agent.store(start_obs[fin], held[fin], ret[fin], o2[fin], terminal[fin])
-                left[done] = 0
-                step += n
-                ep_steps += n
-                progress.update(n, steps=n, note=f"episodes {collector.episode}  recent success "
-                                                 f"{np.mean(recent[-20:]) if recent else 0:.0%}")
-                for row in rows:
-                    dt = time.perf_counter() - t_ep
-                    recent.append(row["success"])
-                    row.update(step=step, env_steps_per_s=ep_steps / max(dt, 1e-9), updates=agent.updates,
-                               updates_per_s=(agent.updates - upd_ep) / max(dt, 1e-9),
-                               wall_s=time.perf_counter() - t_start, **losses)
-                    metrics.write(row)
-                    ep_steps, t_ep, upd_ep = 0, time.perf_counter(), agent.updates
-                if step >= next_eval:  # the collection workers keep their episodes meanwhile
-                    res = evaluate(cfg, run, agent, step)
-                    res.update(step=step, updates=agent.updates, wall_s=time.perf_counter() - t_start)
-                    evals.write(res)
-                    log.info(f"[eval] step {step}: success {res['success_rate']:.0%} collision "
-                             f"{res['collision_rate']:.0%} timeout {res['timeout_rate']:.0%} speed "
-                             f"{res['mean_speed_mps']:.2f} m/s wall {res['wall_s']:.0f}s")
-                    next_eval += tc.eval_every
-                    if res["success_rate"] > best:
-                        best = res["success_rate"]
-                        save_policy(run / "best_policy.pt", agent, tc.method, cfg,
-                                    {"step": step, "eval": res, "seed": tc.seed})
-                    if tc.tiebreak_episodes:
-                        keep_finalist(run, res, best, tc.finalist_margin)
-                    if res["success_rate"] >= tc.stop_at_success:
-                        log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
-                        break
-                if step >= next_ckpt:
-                    next_ckpt += tc.checkpoint_every
-                    saved = step
-                    _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval,
-                                next_ckpt, best, tc.keep_checkpoints)
-                    if step < tc.total_steps:
-                        collector.cut()  # what a resume from this checkpoint does first
-                        left[:] = 0
-        finally:
-            collector.close()
-        if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
-            _checkpoint(run, agent, rng, step, collector.episode, time.perf_counter() - t_start, next_eval, next_ckpt,
-                        best, tc.keep_checkpoints)
+
+    def episode(self, row: dict) -> None:
+        self.metrics.write(row)
+        self._mirror("train", row, METRICS)
+
+    def evaluation(self, row: dict) -> None:
+        self.evals.write(row)
+        self._mirror("eval", row, EVALS)
+        log.info(f"[eval] step {row['step']}: success {row['success_rate']:.0%} collision {row['collision_rate']:.0%} "
+                 f"timeout {row['timeout_rate']:.0%} speed {row['mean_speed_mps']:.2f} m/s wall {row['wall_s']:.0f}s")
+
+    def _mirror(self, group: str, row: dict, fields: list[str]) -> None:
+        if self.live is None:
+            return
+        for key in fields:
+            value = row.get(key)
+            if key != "step" and isinstance(value, (bool, int, float, np.number)) and np.isfinite(value):
+                self.live.log_scalar(f"{group}/{key}", float(value), step=int(row["step"]))
+
+
+def live_logger(kind: str, run: Path):
+    """TorchRL's logger of ``kind`` writing under ``run/logs`` (wandb offline, MLflow to a local store), or None
+    for 'csv' (metrics.csv and evals.csv are the run's CSV record)."""
+    if kind == "csv":
+        return None
+    from torchrl.record.loggers import get_logger
+
+    try:
+        return get_logger(kind, logger_name=str(run / "logs"), experiment_name=run.name,
+                          wandb_kwargs={"offline": True})
+    except ImportError as exc:
+        raise ConfigError(f"train.logger: {kind} is not installed ({exc}); pip install -e '.[{kind}]'") from exc
+
+
+class Selection:
+    """Which policy becomes best_policy: the best periodic validation, its ties and near ties (within
+    ``train.finalist_margin``) waiting in ``run/tied/`` for the end-of-run tie-break."""
+
+    def __init__(self, cfg: Config, run: Path, best: float):
+        self.cfg, self.run, self.best = cfg, run, best
+
+    def validate(self, agent: SACAgent, step: int, wall_s: float) -> dict:
+        """The periodic validation of the agent's policy at ``step``; keeps best_policy and the finalists."""
+        tc = self.cfg.train
+        res = evaluate(self.cfg, self.run, agent, step)
+        res.update(step=step, updates=agent.updates, wall_s=wall_s)
+        if res["success_rate"] > self.best:
+            self.best = res["success_rate"]
+            save_policy(self.run / "best_policy.pt", agent, tc.method, self.cfg,
+                        {"step": step, "eval": res, "seed": tc.seed})
+        if tc.tiebreak_episodes:
+            keep_finalist(self.run, res, self.best, tc.finalist_margin)
+        return res
+
+    def finish(self, step: int, ties: CsvLog) -> None:
+        """The end-of-run tie-break among the finalists, which then stay in ``run/finalists/``."""
+        run = self.run
         if len(tied_policies(run)) > 1:
             stopping.checkpoint()  # a SIGTERM stops before the tie-break; a resume runs it
-            for row in break_ties(cfg, run, step):
+            for row in break_ties(self.cfg, run, step):
                 ties.write(row)
         shutil.rmtree(run / "finalists", ignore_errors=True)
         if (run / "tied").exists():  # kept: the policies the tie-break compared, each with its validation
             (run / "tied").rename(run / "finalists")
-        save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed,
-                                                                 "wall_s": time.perf_counter() - t_start})
-        if cfg.sac.actor_ema:
-            save_policy(run / "online_policy.pt", agent, tc.method, cfg,
-                        {"step": step, "seed": tc.seed, "actor": "online"}, online=True)
+
+
+class Clock(NamedTuple):
+    """Where a run stands: env steps, wall time so far and the next validation and checkpoint steps."""
+
+    step: int
+    episode: int
+    wall_s: float
+    next_eval: int
+    next_ckpt: int
+    best: float
+
+
+def _open_run(cfg: Config | None, out, resume, total_steps: int | None):
+    """(config, run directory, the checkpoint to continue from or None): a new run, or the stored config
+    of ``resume`` with only the budget changed (printed)."""
+    if not resume:
+        if cfg is None:
+            raise ValueError("train() needs a config, or a run directory to resume")
+        run = new_run_dir(f"train-{cfg.train.method}", cfg.train.seed, out)
+        write_run_info(run, cfg, cfg.train.seed, {"kind": "train", "method": cfg.train.method})
+        return cfg, run, None
+    run = Path(resume)
+    ck = checkpoint.latest(run / "checkpoints")  # raises CheckpointError naming the files
+    cfg = stored_config(run)
+    log.info(f"[train] --resume uses the configuration stored in {run}/config.json")
+    if total_steps is not None and total_steps != cfg.train.total_steps:
+        log.info(f"[train] the budget changes from {cfg.train.total_steps} to {total_steps} env steps "
+                 "(--train.total-steps)")
+        cfg = replace_path(cfg, "train.total_steps", total_steps)
+    record_inputs(run, [ck / name for name in sorted(p.name for p in ck.iterdir())], "resumed_from")
+    return cfg, run, ck
+
+
+def _restore(ck: Path | None, agent: SACAgent, rng: np.random.Generator, tc) -> Clock:
+    """The learner, RNGs and clock of checkpoint ``ck``, or a fresh clock."""
+    if ck is None:
+        return Clock(0, 0, 0.0, tc.eval_every, tc.checkpoint_every, -1.0)
+    parts, meta = checkpoint.load(ck)
+    agent.load_state(parts)
+    rng.bit_generator.state = parts["rng"]["numpy"]
+    torch.set_rng_state(parts["rng"]["torch"])
+    log.info(f"[train] resumed {ck.parent.parent} at step {meta['step']} (episode {meta['episode']}) from {ck.name}")
+    return Clock(meta["step"], meta["episode"], meta["wall_s"], meta["next_eval"], meta["next_ckpt"],
+                 meta.get("best_success", -1.0))
+
+
+def train(cfg: Config | None = None, out: str | Path | None = None, resume: str | Path | None = None,
+          total_steps: int | None = None) -> Path:
+    """Train ``cfg`` (made with its method's preset: ``make_config(..., train=True)``) into ``out``, or continue
+    the run ``resume`` from its newest verified checkpoint (its stored config; ``total_steps`` may change)."""
+    cfg, run, ck = _open_run(cfg, out, resume, total_steps)
+    tc, factory = cfg.train, EnvFactory(cfg)
+    torch.set_num_threads(tc.threads)
+    spaces = probe_spaces(factory)
+    agent, rng = new_agent(cfg, spaces, tc.seed), np.random.default_rng(tc.seed)
+    clock = _restore(ck, agent, rng, tc)
+    step, next_eval, next_ckpt = clock.step, clock.next_eval, clock.next_ckpt
+    collector, select = Collector(cfg, factory, tc.seed, clock.episode), Selection(cfg, run, clock.best)
+    logs, meter = TrainLogs(run, cfg, clock if ck else None), Meter(tc.total_steps, step, clock.wall_s, agent)
+    saved = step if ck is not None else -1  # step of the newest checkpoint
+
+    def save() -> None:  # a checkpoint of where the run stands
+        now = Clock(step, collector.episode, meter.wall_s(), next_eval, next_ckpt, select.best)
+        _checkpoint(run, agent, rng, now, tc.keep_checkpoints)
+
+    def decide(obs: np.ndarray) -> np.ndarray:  # uniformly random actions first (Algorithm 2), then the policy
+        if step < cfg.sac.init_random_steps:
+            return rng.uniform(spaces.low, spaces.high, size=(len(obs), len(spaces.low)))
+        return agent.act(obs, deterministic=False)
+
+    with stopping.deferred():  # a SIGTERM waits for the next iteration or, after the last, the final save
+        try:
+            while step < tc.total_steps:
+                stopping.checkpoint()  # a SIGTERM that arrived during the last iteration stops here
+                collector.send(decide)
+                owed = updates_due(cfg.sac, step) - agent.updates  # on the data so far, while the workers step
+                if owed > 0:
+                    meter.losses = agent.update(owed) or meter.losses
+                batch = collector.receive()
+                if batch is None:
+                    continue
+                if len(batch.transitions[0]):  # decisions whose hold ended (or whose episode did)
+                    agent.store(*batch.transitions)
+                step += tc.workers
+                for row in meter.tick(step, tc.workers, batch.rows, collector.episode):
+                    logs.episode(row)
+                if step >= next_eval:  # the collection workers keep their episodes meanwhile
+                    res = select.validate(agent, step, meter.wall_s())
+                    logs.evaluation(res)
+                    next_eval += tc.eval_every
+                    if res["success_rate"] >= tc.stop_at_success:
+                        log.info(f"[train] stopping early: evaluation success {res['success_rate']:.0%}")
+                        break
+                if step >= next_ckpt:
+                    next_ckpt, saved = next_ckpt + tc.checkpoint_every, step
+                    save()
+                    if step < tc.total_steps:
+                        collector.cut()  # what a resume from this checkpoint does first
+        finally:
+            collector.close()
+        if saved != step:  # off the checkpoint grid: a resume with a larger budget continues from here
+            save()
+        select.finish(step, logs.ties)
+        _save_final(run, agent, cfg, step, meter.wall_s())
     stopping.checkpoint()  # a SIGTERM that arrived during the final save stops the command here (143)
     return run
+
+
+class Meter:
+    """Progress, throughput and the latest losses for the metrics rows of finished episodes."""
+
+    def __init__(self, total: int, step: int, wall0: float, agent: SACAgent):
+        self.progress = Progress(total, "train steps", every_s=5.0, done=step)
+        self.t_start = time.perf_counter() - wall0
+        self.agent, self.losses, self.recent = agent, {}, []
+        self.ep_steps, self.t_ep, self.upd_ep = 0, time.perf_counter(), agent.updates
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.t_start
+
+    def tick(self, step: int, n: int, rows: list[dict], episodes: int) -> list[dict]:
+        """Count ``n`` env steps; the rows of the episodes that ended, completed with step, rates and losses."""
+        self.ep_steps += n
+        self.progress.update(n, steps=n, note=f"episodes {episodes}  recent success "
+                                              f"{np.mean(self.recent[-20:]) if self.recent else 0:.0%}")
+        for row in rows:
+            dt = time.perf_counter() - self.t_ep
+            self.recent.append(row["success"])
+            row.update(step=step, env_steps_per_s=self.ep_steps / max(dt, 1e-9), updates=self.agent.updates,
+                       updates_per_s=(self.agent.updates - self.upd_ep) / max(dt, 1e-9), wall_s=self.wall_s(),
+                       **self.losses)
+            self.ep_steps, self.t_ep, self.upd_ep = 0, time.perf_counter(), self.agent.updates
+        return rows
+
+
+def _save_final(run: Path, agent: SACAgent, cfg: Config, step: int, wall_s: float) -> None:
+    """policy.pt (and, with an averaged actor, online_policy.pt)."""
+    tc = cfg.train
+    save_policy(run / "policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed, "wall_s": wall_s})
+    if cfg.sac.actor_ema:
+        save_policy(run / "online_policy.pt", agent, tc.method, cfg, {"step": step, "seed": tc.seed, "actor": "online"},
+                    online=True)
 
 
 class Spaces(NamedTuple):
@@ -476,7 +563,7 @@ class Spaces(NamedTuple):
     obs_range: tuple[np.ndarray, np.ndarray]  # each observation feature's physical range
 
 
-def probe_spaces(factory: _EnvFactory) -> Spaces:
+def probe_spaces(factory: EnvFactory) -> Spaces:
     """:class:`Spaces` read from one probe environment, closed again so this process's SUMO is free for
     validation."""
     probe = factory()
@@ -503,31 +590,9 @@ def updates_due(sac, step: int) -> int:
     return math.floor(step * rate) - math.floor(sac.init_random_steps * rate)
 
 
-def _checkpoint(run, agent, rng, step, episode, wall, next_eval, next_ckpt, best, keep) -> None:
+def _checkpoint(run: Path, agent: SACAgent, rng: np.random.Generator, clock: Clock, keep: int) -> None:
     parts = agent.state()
     parts["rng"] = {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}
-    meta = {"step": step, "episode": episode, "wall_s": wall, "next_eval": next_eval, "next_ckpt": next_ckpt,
-            "best_success": best, "updates": agent.updates}
-    checkpoint.save(run / "checkpoints", step, parts, meta, keep)
-
-
-def stored_config(run: Path) -> Config:
-    """The Config a run directory was made with (its config.json); unknown or invalid keys are a ConfigError."""
-    from latent_mpc.cliargs import build
-
-    try:
-        d = json.loads((run / "config.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise checkpoint.CheckpointError(f"{run / 'config.json'} is missing or unreadable: {exc}") from exc
-    flat: dict = {}
-
-    def walk(prefix: str, node: dict) -> None:
-        for k, v in node.items():
-            if isinstance(v, dict):
-                walk(f"{prefix}{k}.", v)
-            else:
-                flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
-
-    walk("", d)
-    flat.setdefault("sac.lr_final", 1.0)  # a run made before the decay existed learned at a constant rate
-    return build(Config, flat)
+    meta = {"step": clock.step, "episode": clock.episode, "wall_s": clock.wall_s, "next_eval": clock.next_eval,
+            "next_ckpt": clock.next_ckpt, "best_success": clock.best, "updates": agent.updates}
+    checkpoint.save(run / "checkpoints", clock.step, parts, meta, keep)

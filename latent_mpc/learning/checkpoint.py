@@ -17,7 +17,8 @@ from typing import Any
 
 import torch
 
-from latent_mpc.atomic import fsync_dir, fsync_file, pause_if_asked
+from latent_mpc.atomic import fsync_dir, fsync_file
+from latent_mpc.faults import pause_if_asked
 
 log = logging.getLogger(__name__)
 

@@ -83,9 +83,6 @@ class SACAgent:
         """``obs_range``: the features' physical (low, high), needed by ``sac.obs_norm = 'fixed'`` (a
         loaded policy brings its own scales instead). ``lr_horizon``: the gradient steps over which the
         learning rate decays to ``sac.lr * sac.lr_final`` (needed to learn when ``sac.lr_final < 1``)."""
-        if cfg.alpha_min < 0 or not cfg.lr or cfg.lr_final < 0:
-            raise ValueError("sac.alpha_min = -1, sac.lr = 0 and sac.lr_final = -1 (the method's) must be resolved "
-                             "by config.training_config")
         torch.manual_seed(seed)
         self.cfg, self.obs_dim = cfg, obs_dim
         self.low = torch.as_tensor(action_low, dtype=torch.float32)
@@ -112,7 +109,7 @@ class SACAgent:
         self.loss = SACLoss(self.actor, self.qvalue, num_qvalue_nets=cfg.critics, loss_function="l2",
                             alpha_init=cfg.alpha_init, min_alpha=cfg.alpha_min or None,
                             action_spec=self.action_spec, delay_qvalue=True)
-        self.every = max(1, cfg.decision_every)  # env steps per decision (0, not resolved to a method: 1)
+        self.every = cfg.decision_every  # env steps per decision
         self.loss.make_value_estimator(gamma=cfg.gamma ** self.every)  # one transition per decision
         self.target_update = SoftUpdate(self.loss, tau=cfg.tau)
         # fused Adam: one kernel per optimiser step instead of a loop over the parameters
@@ -213,7 +210,7 @@ class SACAgent:
                 "optimisers": {"actor": self.opt_actor.state_dict(), "q": self.opt_q.state_dict(),
                                "alpha": self.opt_alpha.state_dict()},
                 "buffer": {"data": self.buffer.storage[: len(self.buffer)].clone() if len(self.buffer) else None,
-                           "cursor": self.buffer._writer._cursor}}
+                           "cursor": self.buffer.writer.state_dict()["_cursor"]}}
 
     def load_state(self, state: dict[str, dict]) -> None:
         """Inverse of :meth:`state`. The optimiser moments are copied: Adam would otherwise adopt the very
@@ -230,5 +227,5 @@ class SACAgent:
         self.buffer.empty()
         if state["buffer"]["data"] is not None:  # only the filled part is saved, in storage order
             self.buffer.extend(state["buffer"]["data"])
-        self.buffer._writer._cursor = state["buffer"]["cursor"]
+        self.buffer.writer.load_state_dict({"_cursor": state["buffer"]["cursor"]})
 

@@ -190,7 +190,7 @@ class RingRoadEnv(gym.Env):
             terms["head"] = -self.cfg.reward.headway_weight * info["headway_intrusion"]
         reason = info["reason"]
         if reason == "collision":
-            terms["coll"] = self.cfg.reward.collision_cost()
+            terms["coll"] = self.cfg.reward.collision
         if reason in ("off_road", "ego_lost"):
             terms["road"] += self.cfg.reward.offroad_end
         if reason == "success" and self.cfg.reward.speed_bonus:

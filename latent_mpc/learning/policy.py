@@ -1,11 +1,8 @@
-"""The four methods behind one interface: an environment to act in and a controller to act with.
+"""Policy files: a trained actor with its normaliser and the interface it was trained for, checked on load.
 
-| method     | acts on      | controller                  | oracle | prediction |
-|------------|--------------|-----------------------------|--------|------------|
-| ours       | z (Table II) | SAC policy -> ReferenceMPC  | no     | no         |
-| vanilla-rl | (a, delta)   | SAC policy                  | no     | no         |
-| hard-mpc   | (a, delta)   | Hard-MPC on oracle states   | yes    | const. vel.|
-| soft-mpc   | (a, delta)   | Soft-MPC on oracle states   | yes    | const. vel.|
+``policy.pt`` (torch) has a sidecar ``policy.json`` with its sha256; a file that does not match its
+sidecar, is of another format or method, or does not fit the environment is a :class:`PolicyError`
+that names the file and what is wrong.
 """
 
 from __future__ import annotations
@@ -21,16 +18,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from baselines.oracle_mpc import hard_mpc, soft_mpc
-from latent_mpc.atomic import replacing, write_text
-from baselines.vanilla_rl import ControlGuard
-from latent_mpc.config import (METHODS, Config, ConfigError, DecisionRanges, MPCConfig, replace_path,
-                               training_config)
-from latent_mpc.harness.latent_env import LatentMPCEnv
+from latent_mpc.atomic import replacing, sha256_file, write_text
+from latent_mpc.config import Config, ConfigError, DecisionRanges, replace_path
 from latent_mpc.learning.sac import SACAgent
-from latent_mpc.sim import RingRoadEnv
 
-USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
 POLICY_FORMAT = "latent-mpc-policy/1"
 #: ours' MPC settings a policy file records beside its z box (its references were learned against them)
 POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps")
@@ -41,68 +32,6 @@ UNRECORDED_MPC_FIELDS = {"speed_cap_mps": 0.0}
 
 class PolicyError(RuntimeError):
     """A policy file that cannot be used; the message names the file and what is wrong."""
-
-
-def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig) -> gym.Env:
-    """The environment a method acts in (ours: z through the MPC; others: the control)."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
-    return LatentMPCEnv(env, mpc_cfg) if method == "ours" else ControlGuard(env)
-
-
-class PolicyController:
-    """A trained SAC policy as a controller (deterministic: the mode of the tanh-Gaussian), deciding
-    every ``sac.decision_every`` steps and holding its action in between, as in training."""
-
-    def __init__(self, agent: SACAgent):
-        self.agent = agent
-        self.every = agent.every
-        self._left, self._action = 0, None
-
-    def reset(self) -> None:
-        """A new episode decides at its first step."""
-        self._left = 0
-
-    def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        if self._left == 0:
-            self._action, self._left = self.agent.act(obs, deterministic=True), self.every
-        self._left -= 1
-        return self._action
-
-
-def controller(method: str, env: gym.Env, cfg: Config, agent: SACAgent | None = None):
-    """A fresh controller for one method (never shared between methods)."""
-    if method in ("ours", "vanilla-rl"):
-        if agent is None:
-            raise ValueError(f"method {method} needs a trained policy")
-        return PolicyController(agent)
-    road = env.unwrapped.road
-    return hard_mpc(cfg.mpc, road) if method == "hard-mpc" else soft_mpc(cfg.mpc, road)
-
-
-class ObservationNoise(gym.ObservationWrapper):
-    """Uniform noise of ``pct`` % of each feature's range (Table III), seeded per episode.
-
-    Ranges: x~ in [0, goal distance], y in the road width, psi in [-pi/2, pi/2], v in [0, v_max],
-    every lidar beam in [0, range]; the noise is U(-pct/100 * range, +pct/100 * range).
-    """
-
-    def __init__(self, env: gym.Env, pct: float):
-        super().__init__(env)
-        low, high = env.unwrapped.feature_ranges()
-        self.amplitude = (high - low) * pct / 100.0
-        self.rng = np.random.default_rng(0)
-
-    def reset(self, **kwargs):
-        seed = kwargs.get("seed")
-        self.rng = np.random.default_rng(None if seed is None else seed + 7_777_777)
-        return super().reset(**kwargs)
-
-    def observation(self, obs):
-        return (obs + self.rng.uniform(-self.amplitude, self.amplitude)).astype(np.float32)
-
-
-# ------------------------------------------------------------------------------- policy files
 
 
 def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dict, online: bool = False) -> Path:
@@ -133,21 +62,19 @@ def copy_policy(src: Path, dst: Path, side: dict) -> Path:
     return dst
 
 
-def ship_policy(run: str | Path, which: str = "policy") -> Path:
-    """Copy ``run/<which>.pt`` to ``policies/<method>.pt`` with a JSON of how it was made."""
-    from latent_mpc.harness.rundir import REPO
-
+def ship_policy(run: str | Path, which: str, dest: Path) -> Path:
+    """Copy ``run/<which>.pt`` to ``dest/<method>.pt`` with a JSON of how it was made."""
     run = Path(run)
     src = run / f"{which}.pt"
     blob = torch.load(src, weights_only=False)
     info = json.loads((run / "run.json").read_text())
     evals = (run / "evals.csv").read_text() if (run / "evals.csv").exists() else ""
-    side = {"sha256": hashlib.sha256(src.read_bytes()).hexdigest(), "method": blob["method"], "source_run": str(run),
+    side = {"sha256": sha256_file(src), "method": blob["method"], "source_run": str(run),
             "source_file": src.name, "command": info.get("command"), "seed": info.get("seed"),
             "git_revision": info.get("git_revision"), "packages": info.get("packages"),
             "training": json.loads(src.with_suffix(".json").read_text()),
             "evals_csv": evals, "config": json.loads((run / "config.json").read_text())}
-    return copy_policy(src, REPO / "policies" / f"{blob['method']}.pt", side)
+    return copy_policy(src, dest / f"{blob['method']}.pt", side)
 
 
 def _read_policy(path: Path, method: str) -> dict:
@@ -157,7 +84,7 @@ def _read_policy(path: Path, method: str) -> dict:
     side = path.with_suffix(".json")
     if side.exists():
         want = json.loads(side.read_text()).get("sha256")
-        if want and hashlib.sha256(path.read_bytes()).hexdigest() != want:
+        if want and sha256_file(path) != want:
             raise PolicyError(f"policy file {path} does not match the sha256 in {side} (corrupted?)")
     try:
         blob = torch.load(path, weights_only=False)
@@ -220,12 +147,9 @@ def load_policy(path: str | Path, method: str, obs_dim: int, cfg: Config,
                                          and np.allclose(blob["action_high"], action_space.high)):
         raise PolicyError(f"{path} acts in the box {blob['action_low']}..{blob['action_high']}, the environment's is "
                           f"{action_space.low.tolist()}..{action_space.high.tolist()} (other mpc.ranges?)")
-    import dataclasses
-
     # files from before the unit box acted on the box itself
     try:
-        sac = dataclasses.replace(training_config(replace_path(cfg, "train.method", method)).sac,
-                                  hidden=blob["hidden"], layers=blob["layers"],
+        sac = dataclasses.replace(cfg.sac, hidden=blob["hidden"], layers=blob["layers"],
                                   action_space=blob.get("action_space", "box"),
                                   decision_every=blob.get("decision_every", 1),
                                   actor_ema=0.0,  # the file holds the one actor that acts

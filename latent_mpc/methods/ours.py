@@ -14,7 +14,7 @@ import numpy as np
 
 from latent_mpc.config import MPCConfig
 from latent_mpc.control import MPCInputError, PlanFollower, ReferenceMPC
-from latent_mpc.harness.mpc_log import goal_state, mpc_log
+from latent_mpc.methods.common import goal_state, mpc_log
 from latent_mpc.sim import RingRoadEnv
 
 
