@@ -9,7 +9,7 @@ TRIALS ?= 100
 WORKERS ?= 2
 ARGS   ?=
 
-.PHONY: setup test demo compare train study study-eval nets benchmark notebooks noise transfer clean soak examples
+.PHONY: setup test demo compare train study nets benchmark notebooks noise transfer clean soak examples
 
 setup: $(STAMP)
 
@@ -39,27 +39,20 @@ train: setup
 	$(BIN)/python -m latent_mpc train --method $(METHOD) --traffic $(TRAFFIC) --train.seed $(SEED) \
 		--train.workers $(WORKERS) $(ARGS)
 
-# The training study: every seed in SEEDS for each of STUDY_METHODS, one run each under $(STUDY)/<method>-s<seed>
-# (a finished run is kept, an interrupted one resumed); study-eval runs each final and selected policy on Table I's
-# trials ($(STUDY)/<run>/table1-<which>/).
+# The training study (the sweep command, the one seed-study path): every seed in SEEDS for each of STUDY_METHODS,
+# one run each under $(STUDY)/<method>-s<seed> (a finished run is kept, an interrupted one resumed), then each
+# run's final and selected policy on Table I's trials ($(STUDY)/<run>/table1-<policy|best_policy>/, kept once
+# written); $(STUDY)/sweep.csv and aggregate.csv summarise them. Started again, it finishes what is missing.
 SEEDS ?= 0 1 2
 STUDY ?= runs/study
 STUDY_METHODS ?= ours vanilla-rl
+comma := ,
+empty :=
+space := $(empty) $(empty)
 study: setup
-	@for m in $(STUDY_METHODS); do for s in $(SEEDS); do d=$(STUDY)/$$m-s$$s; \
-	  if [ -f $$d/policy.pt ]; then echo "$$d is finished"; \
-	  elif [ -d $$d/checkpoints ]; then $(BIN)/python -m latent_mpc train --resume $$d || exit 1; \
-	  else $(BIN)/python -m latent_mpc train --method $$m --traffic $(TRAFFIC) --train.seed $$s \
-	    --train.workers $(WORKERS) --out $$d $(ARGS) \
-	    || exit 1; fi; done; done
-
-study-eval: setup
-	@for d in $(STUDY)/*-s*/; do d=$${d%/}; m=$$(basename $$d | sed 's/-s[0-9]*$$//'); flag=$$([ $$m = ours ] && echo --policy-ours \
-	  || echo --policy-vanilla); for w in policy best_policy; do [ -f $$d/table1-$$w/table.csv ] || \
-	  { [ $$w = best_policy ] && $(BIN)/python -c "import sys; from analysis.runs import policy_steps; \
-	    f, b = policy_steps('$$d'); sys.exit(f != b)"; } || \
-	  $(BIN)/python -m latent_mpc compare --methods $$m $$flag $$d/$$w.pt --trials $(TRIALS) --seed 1000 \
-	    --traffic simplified --workers $(WORKERS) --eval.log-steps false --out $$d/table1-$$w $(ARGS) || exit 1; done; done
+	$(BIN)/python -m latent_mpc sweep --methods $(subst $(space),$(comma),$(strip $(STUDY_METHODS))) \
+		--seeds $(subst $(space),$(comma),$(strip $(SEEDS))) --traffic $(TRAFFIC) --train.workers $(WORKERS) \
+		--workers $(WORKERS) --trials $(TRIALS) --seed 1000 --out $(STUDY) $(ARGS)
 
 # Table I: all four methods on the same $(TRIALS) seeded trials of simplified traffic, shipped policies.
 compare: setup

@@ -101,7 +101,7 @@ def plot_validation(ax, study: dict[str, Path], fmt: str = "o-", suffix: str | N
 
 def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
     """(final, selected) env steps of a run's ``policy.pt`` and ``best_policy.pt``: from their sidecars
-    (``make study-eval`` skips the selected policy where they are equal), else from evals.csv (``ev``
+    (the sweep evaluates the selected policy only where they differ), else from evals.csv (``ev``
     when given), the last and the first best validation, for runs without sidecars (the CI examples)."""
     ev = train_metrics(run)[1] if ev is None else ev
     fallback = {"policy": int(ev.step.iloc[-1]), "best_policy": int(ev.step[ev.success_rate.idxmax()])}

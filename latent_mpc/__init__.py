@@ -1,8 +1,8 @@
-"""latent-mpc: learning the references of online MPC for urban self-driving, on SUMO."""
+"""latent-mpc: learning the references of online MPC for urban self-driving, on SUMO.
 
-import gymnasium as _gym
+Importing the package imports nothing else, so that ``latent_mpc.deploy`` runs without the platform's
+stack; ``latent_mpc.sim`` registers the gymnasium environments (``gymnasium.make("latent_mpc/RingRoad-v0")``
+after ``import latent_mpc.sim``, or ``gymnasium.make("latent_mpc.sim:latent_mpc/RingRoad-v0")``).
+"""
 
 __version__ = "0.1.0"
-
-if "latent_mpc/RingRoad-v0" not in _gym.registry:
-    _gym.register(id="latent_mpc/RingRoad-v0", entry_point="latent_mpc.sim.env:RingRoadEnv")

@@ -1,4 +1,12 @@
-"""Command line: ``python -m latent_mpc <command> [options]``; ``--help`` on each lists every field."""
+"""Command line: ``python -m latent_mpc <command> [options]``; ``--help`` on each lists every field.
+
+The options are generated from the typed configuration (``cliargs``) and the configuration is made
+in one place, ``config.make_config``, from the fields the user gave over a command's defaults and,
+for ``train``, the method's training preset. A CLI library that builds the dataclasses itself (tyro)
+was weighed and left: it returns a complete configuration, so the presets could no longer tell a
+value the user gave from a default, and its own error output would replace the one-line
+``config error: <field>: ...`` messages (exit 2) that scripts and tests read.
+"""
 
 from __future__ import annotations
 
@@ -88,7 +96,7 @@ def _cmd_sweep(ns: argparse.Namespace) -> None:
     from latent_mpc.harness.sweep import parse_sets, sweep
 
     seeds = [int(v) for v in ns.seeds.split(",")]
-    run = sweep(_given(ns), ns.method, seeds, parse_sets(ns.set or []), ns.out, EVAL_DEFAULTS)
+    run = sweep(_given(ns), ns.methods.split(","), seeds, parse_sets(ns.set or []), ns.out, EVAL_DEFAULTS)
     print(__import__("pandas").read_csv(run / "aggregate.csv").to_string(index=False))
     print(f"wrote {run}")
 
@@ -133,6 +141,12 @@ def _cmd_ship(ns: argparse.Namespace) -> None:
     from latent_mpc.learning.policy import ship_policy
 
     print(f"wrote {ship_policy(ns.run_dir, ns.which, REPO / 'policies')}")
+
+
+def _cmd_export(ns: argparse.Namespace) -> None:
+    from latent_mpc.deploy.export import export
+
+    print(f"wrote {export(ns.policy, ns.out, ns.method, _config(ns))}")
 
 
 def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
@@ -193,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", allow_abbrev=False, help="train every --set combination x seed, then evaluate "
                                                           "each policy on the same trials (sweep.csv, aggregate.csv)")
-    sw.add_argument("--method", choices=TRAINABLE, required=True, help="the method to train")
+    sw.add_argument("--methods", required=True, help=f"comma-separated methods to train ({', '.join(TRAINABLE)})")
     sw.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
     sw.add_argument("--set", action="append", metavar="FIELD=V1,V2", help="a config field and the values to sweep "
                     "(repeatable; the grid is their product), e.g. --set sac.lr=1e-4,3e-4")
@@ -210,6 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--every", type=int, default=2, help="animate every n-th step [-]")
     rd.add_argument("--window", type=float, default=60.0, help="camera window width [m]")
     rd.set_defaults(func=_cmd_render)
+
+    ex = sub.add_parser("export", allow_abbrev=False, help="a trained policy as a deployable controller (ONNX actor, "
+                                                          "serialized MPC, manifest.json; latent_mpc.deploy runs it)")
+    ex.add_argument("--policy", required=True, help="the policy file (e.g. policies/ours.pt)")
+    ex.add_argument("--method", choices=TRAINABLE, default="ours", help="the method it was trained for")
+    ex.add_argument("--out", required=True, help="the export directory (created)")
+    add_config_args(ex, Config)
+    ex.set_defaults(func=_cmd_export)
 
     sh = sub.add_parser("ship", allow_abbrev=False, help="copy a training run's policy to policies/<method>.pt "
                                                          "with its provenance (command, seed, config, revision)")
@@ -232,8 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     from latent_mpc.harness.render import RenderError
     from latent_mpc.harness.rundir import RunDirError
 
+    from latent_mpc.deploy import ExportError
+
     except_types = (PolicyError, CheckpointError, RunDirError, NetError, TrafficError, SumoError, FileExistsError,
-                    RenderError)
+                    RenderError, ExportError)
     stopping.install()  # SIGTERM unwinds like Ctrl-C: worker pools and SUMOs are closed on the way out
     try:
         ns.func(ns)

@@ -635,20 +635,22 @@ LEGACY_SENTINELS = {"env.reward.collision": (0.0, PAPER_COLLISION), "sac.lr": (0
                     "sac.updates_per_round": (0, 50), "train.eval_episodes": (0, 20)}
 
 
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested dict as :func:`to_dict` writes it, as the dotted values :func:`build` takes (lists as tuples)."""
+    flat: dict[str, Any] = {}
+    for k, v in tree.items():
+        if isinstance(v, Mapping):
+            flat.update(flatten(v, f"{prefix}{k}."))
+        else:
+            flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+    return flat
+
+
 def config_from_dict(tree: Mapping[str, Any]) -> Config:
     """The Config of a nested dict as :func:`to_dict` writes it (a run's config.json), strictly: an unknown
     key or invalid value is a ConfigError. Files from before a field existed read as then: no
     ``sac.lr_final`` = a constant rate; the values of :data:`LEGACY_SENTINELS`."""
-    flat: dict[str, Any] = {}
-
-    def walk(prefix: str, node: Mapping[str, Any]) -> None:
-        for k, v in node.items():
-            if isinstance(v, dict):
-                walk(f"{prefix}{k}.", v)
-            else:
-                flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
-
-    walk("", tree)
+    flat = flatten(tree)
     flat.setdefault("sac.lr_final", 1.0)  # a run made before the decay existed learned at a constant rate
     for path, (old, new) in LEGACY_SENTINELS.items():
         if flat.get(path) == old:

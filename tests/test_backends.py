@@ -2,6 +2,7 @@
 the local pool, survives a killed worker, a SIGKILLed compare resumes to the uninterrupted table, and a
 2-seed x 2-setting sweep trains and evaluates end to end."""
 
+import json
 import os
 import signal
 import subprocess
@@ -12,8 +13,8 @@ import pandas as pd
 import psutil
 import pytest
 
+from latent_mpc.atomic import sha256_file
 from latent_mpc.cli import main
-from latent_mpc.harness import compare as C
 from latent_mpc import faults as F
 
 SMALL = ["--episode.max-steps", "30", "--trials", "12", "--seed", "40", "--workers", "2",
@@ -107,13 +108,16 @@ def test_a_two_seed_two_setting_sweep_trains_and_evaluates(tmp_path):
             "--train.eval-episodes", "1", "--train.checkpoint-every", "1000", "--episode.max-steps", "30",
             "--train.threads", "1"]
     out = tmp_path / "sweep"
-    args = ["sweep", "--method", "vanilla-rl", "--seeds", "0,1", "--set", "sac.lr=1e-4,3e-4", "--trials", "2",
+    args = ["sweep", "--methods", "vanilla-rl", "--seeds", "0,1", "--set", "sac.lr=1e-4,3e-4", "--trials", "2",
             "--workers", "2", "--backend", "ray", "--out", str(out), *tiny]
     assert main(args) == 0
     table = pd.read_csv(out / "sweep.csv")
     assert len(table) == 4 and set(table["sac.lr"]) == {1e-4, 3e-4} and set(table.seed) == {0, 1}
     assert table.final_test_success_pct.between(0, 100).all() and table.selected_test_success_pct.notna().all()
     assert all((out / r / "policy.pt").exists() and (out / r / "evals.csv").exists() for r in table.run)
+    for r in table.run:  # each evaluation is a comparison run that names the policy it read by its sha256
+        info = json.loads((out / r / "table1-policy" / "run.json").read_text())
+        assert info["policy_sha256"]["vanilla-rl"] == sha256_file(out / r / "policy.pt")
     agg = pd.read_csv(out / "aggregate.csv")
     assert len(agg) == 4 and (agg.seeds == 2).all()  # 2 settings x (final, selected), each over 2 seeds
     mtimes = {r: (out / r / "policy.pt").stat().st_mtime for r in table.run}

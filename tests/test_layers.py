@@ -1,5 +1,6 @@
 """The import graph of the package, lazy imports included: no cycle, and every arrow points down the
-layers sim / control <- learning <- methods <- harness <- cli (ARCHITECTURE.md)."""
+layers sim / control <- learning <- methods <- harness <- cli (ARCHITECTURE.md); the deployment runtime
+sits beside learning on control alone (its exporter with the harness)."""
 
 import ast
 from pathlib import Path
@@ -9,7 +10,8 @@ PACKAGES = ("latent_mpc", "baselines", "analysis")
 #: layer of each module prefix (the longest matching prefix decides); an import may only go to a lower
 #: or equal layer, and sim and control never import each other
 LAYERS = {"latent_mpc": 0, "latent_mpc.config": 0, "latent_mpc.atomic": 0, "latent_mpc.faults": 0,
-          "latent_mpc.sim": 1, "latent_mpc.control": 1, "latent_mpc.learning": 2,
+          "latent_mpc.sim": 1, "latent_mpc.control": 1, "latent_mpc.learning": 2, "latent_mpc.deploy": 2,
+          "latent_mpc.deploy.export": 4,
           "latent_mpc.methods": 3, "baselines": 3, "latent_mpc.harness": 4,
           "latent_mpc.cli": 5, "latent_mpc.cliargs": 5, "latent_mpc.__main__": 5, "analysis": 6}
 

@@ -133,7 +133,6 @@ def test_ours_trains_through_the_mpc_and_its_policy_carries_its_z_ranges_and_goa
 
 
 def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
-    from latent_mpc.harness import train as T
     from latent_mpc import faults as F
 
     monkeypatch.setenv(F.KILL_STEP_ENV, "25")
@@ -461,3 +460,26 @@ def test_a_run_decays_its_learning_rate_over_the_gradient_steps_of_its_budget(tm
     assert (m.lr.diff().dropna() <= 0).all() and m.lr.iloc[0] < lr  # decaying from the first logged episode on
     last = m.updates.iloc[-1] - 1  # the last gradient step before the last episode's end
     assert m.lr.iloc[-1] == pytest.approx(lr * (1 - 0.5 * last / horizon))
+
+
+def test_training_metrics_reach_tensorboard_through_torchrl_s_logger(tmp_path):
+    """--train.logger tensorboard mirrors metrics.csv and evals.csv into event files (offline), read back
+    here with TensorBoard's own reader; a logger whose package is missing is a clear configuration error."""
+    import pandas as pd
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from latent_mpc.config import ConfigError
+    from latent_mpc.harness.train import live_logger
+
+    run = train(tiny(**{"train.logger": "tensorboard", "train.total_steps": 120}), tmp_path / "tb")
+    events = list((run / "logs").rglob("events.out.tfevents.*"))
+    assert events
+    acc = EventAccumulator(str(events[0].parent)).Reload()
+    returns = [e.value for e in acc.Scalars("train/return")]
+    assert returns == pytest.approx(list(pd.read_csv(run / "metrics.csv")["return"]), rel=1e-6)
+    assert [e.step for e in acc.Scalars("eval/success_rate")] == list(pd.read_csv(run / "evals.csv").step)
+    try:
+        import mlflow  # noqa: F401  (an optional extra)
+    except ImportError:
+        with pytest.raises(ConfigError, match="train.logger: mlflow is not installed"):
+            live_logger("mlflow", tmp_path)

@@ -38,7 +38,7 @@ def test_non_converged_solves_are_never_actuated(make_env):
         if term or trunc:
             break
     assert sources[0] == "stop" and set(sources) == {"stop"}  # no previous plan to shift
-    assert env.follower.counts["stop"] == len(sources)
+    assert env.tracker.follower.counts["stop"] == len(sources)
 
 
 def test_vanilla_nan_control_becomes_a_safe_stop(make_env):
@@ -94,7 +94,6 @@ def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch,
     """Three 5-trial jobs on 2 workers; the worker dies in the last job, after others finished."""
     import re
 
-    from latent_mpc.harness import compare as C
     from latent_mpc import faults as F
 
     monkeypatch.setenv(F.KILL_SEED_ENV, "16")  # trial 11 of 12: the third job

@@ -221,6 +221,23 @@ def test_an_acceptable_level_exit_of_ipopt_is_not_convergence():
     assert np.isnan(sol.u).all() and PlanFollower(EgoConfig()).control(sol)[1] == "stop"
 
 
+def test_a_saved_problem_solves_exactly_as_the_built_one(tmp_path):
+    """ReferenceMPC.save / load (what an export carries): the same plans, bit for bit, over a closed loop with
+    jumping z (warm starts and cold starts both exercised); another horizon is refused."""
+    cfg = MPCConfig()
+    built = ReferenceMPC(cfg)
+    loaded = ReferenceMPC.load(cfg, built.save(tmp_path / "mpc"))
+    zs = z_sequence(np.random.default_rng(3), 25, "jump")
+    a, b = (closed_loop(m, zs, None) for m in (built, loaded))
+    assert a["ok"].all() and np.array_equal(a["t"] > 0, b["t"] > 0) and np.array_equal(a["it"], b["it"])
+    x0, z = np.array([0.0, 0.4, 0.02, 5.0]), zs[0]
+    built.reset()
+    loaded.reset()
+    assert np.array_equal(built.solve(x0, np.zeros(2), GOAL, z).u, loaded.solve(x0, np.zeros(2), GOAL, z).u)
+    with pytest.raises(ValueError, match="horizon"):
+        ReferenceMPC.load(MPCConfig(horizon=30), tmp_path / "mpc")
+
+
 def test_golden_closed_loop(paper):
     """A short closed loop (paper solver, Euler) against stored numbers."""
     x, u = np.array([0.0, 0.5, 0.02, 4.0]), np.zeros(2)

@@ -7,7 +7,7 @@ from latent_mpc.sim import ENV_ID
 
 
 def test_two_worker_processes_step_independently_and_deterministically():
-    env_id = f"latent_mpc:{ENV_ID}"  # "module:id" makes each spawned worker import (and register) it
+    env_id = f"latent_mpc.sim:{ENV_ID}"  # "module:id" makes each spawned worker import (and register) it
     envs = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id), lambda: gym.make(env_id)], context="spawn")
     try:
         obs, _ = envs.reset(seed=[7, 7])

@@ -7,6 +7,7 @@ from latent_mpc.config import MPCConfig
 from latent_mpc.control.fallback import PlanFollower
 from latent_mpc.control.mpc import (OBSTACLE_COLUMNS, HardMPC, MPCInputError, MPCSolution, ReferenceMPC, SoftMPC,
                                     decode_z, preset)
+from latent_mpc.control.tracker import ReferenceTracker, goal_state
 
 __all__ = ["MPCConfig", "ReferenceMPC", "HardMPC", "SoftMPC", "MPCSolution", "MPCInputError", "PlanFollower",
-           "OBSTACLE_COLUMNS", "decode_z", "preset"]
+           "ReferenceTracker", "OBSTACLE_COLUMNS", "decode_z", "goal_state", "preset"]

@@ -23,9 +23,11 @@ Imports numpy and casadi only.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -110,11 +112,16 @@ def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray,
 
 
 class _Planner:
-    """Builds the NLP once for one variant (``reference``, ``hard`` or ``soft``); solves many times."""
+    """Builds the NLP once for one variant (``reference``, ``hard`` or ``soft``); solves many times.
+
+    :meth:`save` serializes the built problem (its CasADi functions and bounds) and :meth:`load` solves
+    it again without building it, as a deployed controller does (``latent_mpc.deploy``)."""
 
     variant = "reference"
+    #: the built problem's CasADi functions, one serialized file each
+    FUNCTIONS = ("solver", "traj", "cost", "F", "F_clip", "roll", "roll_clip")
 
-    def __init__(self, cfg: MPCConfig | None = None, road_half_width_m: float = 5.25):
+    def __init__(self, cfg: MPCConfig | None = None, road_half_width_m: float = 5.25, saved: Path | None = None):
         self.cfg = cfg = cfg or MPCConfig()
         self.pre = preset(cfg)
         self.N = cfg.horizon
@@ -123,7 +130,48 @@ class _Planner:
         self.C = cfg.safety.ego_circles
         self.v_max_mps = cfg.v_max_mps if self.variant == "reference" else cfg.ego.v_max_mps  # the cap is ours' only
         self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
-        self._build()
+        if saved is None:
+            self._build()
+        else:
+            self._load(Path(saved))
+
+    # ------------------------------------------------------------------------------ save / load
+
+    def save(self, root: Path) -> Path:
+        """Write the built problem to ``root``: each of :data:`FUNCTIONS` as ``<name>.casadi`` and the
+        bounds and block indices as ``problem.json``."""
+        root = Path(root)
+        root.mkdir(parents=True, exist_ok=True)
+        funcs = dict(zip(self.FUNCTIONS, (self._solver, self._traj, self._cost, self._F, self._F_clip,
+                                          self._roll[False], self._roll[True])))
+        for name, f in funcs.items():
+            f.save(str(root / f"{name}.casadi"))
+        problem = {"variant": self.variant, "horizon": self.N, "plugin": self.plugin, "nw": self._nw,
+                   "ix": self._ix, "iu": self._iu, **{k: getattr(self, f"_{k}").tolist()
+                                                      for k in ("lbw", "ubw", "lbg", "ubg")}}
+        (root / "problem.json").write_text(json.dumps(problem))
+        return root
+
+    @classmethod
+    def load(cls, cfg: MPCConfig, root: Path, road_half_width_m: float = 5.25):
+        """The problem :meth:`save` wrote to ``root``, for ``cfg`` (ValueError when it is another problem)."""
+        return cls(cfg, road_half_width_m, saved=root)
+
+    def _load(self, root: Path) -> None:
+        problem = json.loads((root / "problem.json").read_text())
+        want = {"variant": self.variant, "horizon": self.N}
+        for key, value in want.items():
+            if problem[key] != value:
+                raise ValueError(f"{root}: a saved {key} of {problem[key]!r}, the configuration's is {value!r}")
+        f = {name: ca.Function.load(str(root / f"{name}.casadi")) for name in self.FUNCTIONS}
+        if f["solver"].size1_in("x0") != problem["nw"]:
+            raise ValueError(f"{root}: the solver takes {f['solver'].size1_in('x0')} variables, problem.json says "
+                             f"{problem['nw']}")
+        self._solver, self._traj, self._cost, self._F, self._F_clip = (f[k] for k in self.FUNCTIONS[:5])
+        self._roll = {False: f["roll"], True: f["roll_clip"]}
+        self.plugin, self._nw, self._ix, self._iu = problem["plugin"], problem["nw"], problem["ix"], problem["iu"]
+        for k in ("lbw", "ubw", "lbg", "ubg"):
+            setattr(self, f"_{k}", np.array(problem[k], dtype=float))
 
     # ------------------------------------------------------------------------------ build
 

@@ -1,10 +1,15 @@
-"""``python -m latent_mpc sweep``: one training run per (settings, seed), then every policy on the same trials.
+"""``python -m latent_mpc sweep``: the one seed-study path. One training run per (method, settings, seed),
+then each run's final and selected policy on the same trials.
 
 Runs are jobs on ``eval.backend`` (local processes or Ray), each occupying ``train.workers + 1`` CPUs
 (its collectors and its learner), so a sweep never oversubscribes the machine or the cluster. A run
-directory that is finished is kept and one that was interrupted resumes from its checkpoint, so
-a sweep started again continues where it stopped. Outputs in the sweep directory: one run directory
-per combination, ``sweep.csv`` (one row per run) and ``aggregate.csv`` (over seeds per setting).
+directory that is finished is kept and one that was interrupted resumes from its checkpoint; each
+policy's evaluation is a comparison run of its own, ``<run>/table1-policy/`` and
+``<run>/table1-best_policy/`` (its record names the policy's sha256), kept once written, and the
+selected policy is not evaluated again where it is the final one. So a sweep started again continues
+where it stopped (``make study``). Outputs in the sweep directory: one run directory per combination
+(``<method>[-<field>=<value>...]-s<seed>``), ``sweep.csv`` (one row per run) and ``aggregate.csv``
+(over seeds, per method and setting: mean and IQM with bootstrap intervals).
 """
 
 from __future__ import annotations
@@ -18,14 +23,14 @@ import numpy as np
 import pandas as pd
 
 from latent_mpc.atomic import replacing
-from latent_mpc.config import Config, ConfigError, make_config, parse_value, replace_path
-from latent_mpc.harness.compare import evaluate_methods, release_env
+from latent_mpc.config import TRAINABLE, Config, ConfigError, make_config, parse_value, replace_path
+from latent_mpc.harness.compare import compare, release_env
 from latent_mpc.harness.dispatch import Job, run_jobs, session
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
-from latent_mpc.harness.stats import wilson
+from latent_mpc.harness.stats import bootstrap_interval, iqm
 
 log = logging.getLogger(__name__)
-BOOTSTRAP = 2000  # resamples of the interval over seeds
+WHICH = {"policy": "final", "best_policy": "selected"}  # a run's policy files and their names in the tables
 
 
 def parse_sets(items: list[str]) -> dict[str, list[str]]:
@@ -57,103 +62,92 @@ def _train_job(cfg: Config, run: str) -> str:
     return str(train(cfg, path))
 
 
-def _interval(values: np.ndarray, stat, rng: np.random.Generator) -> tuple[float, float]:
-    if len(values) < 2:
-        return float("nan"), float("nan")
-    boots = [stat(rng.choice(values, len(values))) for _ in range(BOOTSTRAP)]
-    return float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))
+def _same_policy(run: Path) -> bool:
+    """Whether a run's selected policy is its final one (saved at the same step)."""
+    side = [run / f"{w}.json" for w in WHICH]
+    return all(p.exists() for p in side) and len({json.loads(p.read_text())["step"] for p in side}) == 1
 
 
-def iqm(values: np.ndarray) -> float:
-    """Interquartile mean (rliable's IQM): the mean of the middle 50 % of the values."""
-    v = np.sort(np.asarray(values, dtype=float))
-    n = len(v)
-    lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
-    return float(v[lo:hi].mean()) if hi > lo else float(v.mean())
+def _evaluate(cfg: Config, method: str, run: Path) -> dict:
+    """A run's sweep.csv columns: its validation curve's ends, and its final and selected policy on the
+    sweep's trials (each a comparison run under ``run``, reused when there)."""
+    evals = pd.read_csv(run / "evals.csv") if (run / "evals.csv").exists() else pd.DataFrame()
+    row = {"final_val_success_pct": 100 * evals.success_rate.iloc[-1] if len(evals) else np.nan,
+           "selected_val_success_pct": 100 * evals.success_rate.max() if len(evals) else np.nan,
+           "wall_s": json.loads((run / "policy.json").read_text()).get("wall_s", np.nan)}
+    for which, tag in WHICH.items():
+        src = "policy" if which == "best_policy" and _same_policy(run) else which
+        out = run / f"table1-{src}"
+        if not (run / f"{src}.pt").exists():
+            continue
+        if not (out / "table.csv").exists():
+            compare(replace_path(cfg, "eval.log_steps", False), [method], {method: str(run / f"{src}.pt")}, out)
+        t = pd.read_csv(out / "table.csv").iloc[0]
+        row.update({f"{tag}_test_success_pct": t.success_pct, f"{tag}_test_ci_low_pct": t.success_ci_low_pct,
+                    f"{tag}_test_ci_high_pct": t.success_ci_high_pct, f"{tag}_test_collision_pct": t.collision_pct,
+                    f"{tag}_test_speed_mps": t.mean_speed_mps, f"{tag}_test_converged_pct": t.converged_pct})
+    return row
 
 
-def _evaluate(runs: list, method: str) -> list[dict]:
-    """One sweep.csv row per run: validation curve ends, and its final and selected policy on the test trials."""
-    rows = []
-    flag = "ours" if method == "ours" else "vanilla-rl"
-    for setting, seed, c, r in runs:
-        r = Path(r)
-        evals = pd.read_csv(r / "evals.csv") if (r / "evals.csv").exists() else pd.DataFrame()
-        row = {"run": r.name, **setting, "seed": seed,
-               "final_val_success_pct": 100 * evals.success_rate.iloc[-1] if len(evals) else np.nan,
-               "selected_val_success_pct": 100 * evals.success_rate.max() if len(evals) else np.nan,
-               "wall_s": json.loads((r / "policy.json").read_text()).get("wall_s", np.nan)}
-        for which in ("policy", "best_policy"):
-            pol = r / f"{which}.pt"
-            if not pol.exists():
+def _aggregate(table: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """Over seeds, per method and setting: the final and selected policies' mean and IQM success with
+    percentile-bootstrap intervals."""
+    agg = []
+    for values, g in table.groupby(["method", *keys], sort=False):
+        for tag in WHICH.values():
+            col = f"{tag}_test_success_pct"
+            if col not in g:
                 continue
-            ce = replace_path(c, "eval.log_steps", False)
-            trials, _, _ = evaluate_methods(ce, [method], {flag: str(pol)}, f"{r.name} {which}")
-            k, n = sum(t["success"] for t in trials), len(trials)
-            lo, hi = wilson(k, n)
-            tag = "final" if which == "policy" else "selected"
-            row.update({f"{tag}_test_success_pct": 100 * k / n, f"{tag}_test_ci_low_pct": 100 * lo,
-                        f"{tag}_test_ci_high_pct": 100 * hi,
-                        f"{tag}_test_speed_mps": float(np.mean([t["mean_speed_mps"] for t in trials]))})
-        rows.append(row)
-    return rows
+            v = g[col].to_numpy(dtype=float)
+            lo, hi = bootstrap_interval(v, np.mean)
+            ilo, ihi = bootstrap_interval(v, iqm)
+            agg.append({**dict(zip(["method", *keys], values)), "policy": tag, "seeds": len(v),
+                        "mean_success_pct": v.mean(), "mean_ci_low_pct": lo, "mean_ci_high_pct": hi,
+                        "iqm_success_pct": iqm(v), "iqm_ci_low_pct": ilo, "iqm_ci_high_pct": ihi,
+                        "mean_speed_mps": g[f"{tag}_test_speed_mps"].mean()})
+    return pd.DataFrame(agg)
 
 
-def sweep(given: dict, method: str, seeds: list[int], settings: dict[str, list[str]], out: str | Path | None,
-          defaults: dict | None = None) -> Path:
-    """Train every combination of ``settings`` x ``seeds`` (each run's configuration made from ``given``,
-    its setting and seed over ``defaults`` and the method's training preset), evaluate each final and
-    selected policy on ``eval.trials`` trials from ``eval.seed`` (without the training preset, as a
-    comparison does), write sweep.csv and aggregate.csv."""
-    given = {**given, "train.method": method}
-    base = make_config(given, defaults)
+def sweep(given: dict, methods: list[str], seeds: list[int], settings: dict[str, list[str]],
+          out: str | Path | None, defaults: dict | None = None) -> Path:
+    """Train every combination of ``methods`` x ``settings`` x ``seeds`` (each run's configuration made from
+    ``given``, its method, setting and seed over ``defaults`` and the method's training preset), evaluate
+    each final and selected policy on ``eval.trials`` trials from ``eval.seed`` (without the training
+    preset, as a comparison does), write sweep.csv and aggregate.csv."""
+    for m in methods:
+        if m not in TRAINABLE:
+            raise ConfigError(f"train.method: {m!r} is not trainable; choose from {', '.join(TRAINABLE)}")
+    base = make_config({**given, "train.method": methods[0]}, defaults)
     combos = [dict(zip(settings, values)) for values in itertools.product(*settings.values())] or [{}]
-    configs: list[tuple[dict, dict]] = []  # every setting checked before anything is written
-    for setting in combos:
-        values = dict(given)
+    grid = []  # (method, setting, seed, values, run) of every run, checked before anything is written
+    for m, setting in itertools.product(methods, combos):
+        values = {**given, "train.method": m}
         for path, text in setting.items():
             try:
                 values[path] = parse_value(Config, path, text)
                 make_config(values, defaults, train=True)
             except ValueError as exc:  # a ConfigError, or a value its type cannot parse
                 raise ConfigError(f"--set {path}={text}: {exc}") from exc
-        configs.append((setting, values))
+        grid += [(m, setting, sd, {**values, "train.seed": sd}, _run_name(m, setting, sd)) for sd in seeds]
     if out and (Path(out) / "run.json").exists():  # the same sweep started again: finish what is missing
         root = Path(out)
-        log.info(f"[sweep] continuing {root}: finished runs are kept, interrupted ones resume")
+        log.info(f"[sweep] continuing {root}: finished runs and evaluations are kept, interrupted runs resume")
     else:
         root = new_run_dir("sweep", seeds[0], out)
-        write_run_info(root, base, seeds[0], {"kind": "sweep", "method": method, "seeds": seeds,
+        write_run_info(root, base, seeds[0], {"kind": "sweep", "methods": methods, "seeds": seeds,
                                               "settings": settings})
-    grid = [(st, sd, {**v, "train.seed": sd}, str(root / _run_name(method, st, sd))) for st, v in configs for sd in seeds]
-    runs = [(st, sd, make_config(v, defaults), r) for st, sd, v, r in grid]
     ev = base.eval
-    jobs = [Job(Path(r).name, _train_job, (make_config(v, defaults, train=True), r), cpus=base.train.workers + 1)
-            for _, _, v, r in grid]
+    jobs = [Job(name, _train_job, (make_config(v, defaults, train=True), str(root / name)),
+                cpus=base.train.workers + 1) for _, _, _, v, name in grid]
     log.info(f"[sweep] {len(jobs)} training run(s) on the {ev.backend} backend")
     with session(ev.backend, ev.workers, ev.ray_address):  # one Ray session for the trainings and evaluations
         run_jobs(jobs, ev.backend, ev.workers, ev.ray_address, ev.retries,
                  on_result=lambda job, r: log.info(f"[sweep] finished {job.key}"))
-        rows = _evaluate(runs, method)
+        rows = [{"run": name, "method": m, **setting, "seed": sd, **_evaluate(make_config(v, defaults), m, root / name)}
+                for m, setting, sd, v, name in grid]
     table = pd.DataFrame(rows)
     with replacing(root / "sweep.csv") as tmp:
         table.to_csv(tmp, index=False)
-    rng = np.random.default_rng(0)
-    agg = []
-    keys = list(settings)
-    for values, g in (table.groupby(keys, sort=False) if keys else [((), table)]):
-        values = values if isinstance(values, tuple) else (values,)
-        for tag in ("final", "selected"):
-            col = f"{tag}_test_success_pct"
-            if col not in g:
-                continue
-            v = g[col].to_numpy(dtype=float)
-            lo, hi = _interval(v, np.mean, rng)
-            ilo, ihi = _interval(v, iqm, rng)
-            agg.append({**dict(zip(keys, values)), "policy": tag, "seeds": len(v), "mean_success_pct": v.mean(),
-                        "mean_ci_low_pct": lo, "mean_ci_high_pct": hi, "iqm_success_pct": iqm(v),
-                        "iqm_ci_low_pct": ilo, "iqm_ci_high_pct": ihi,
-                        "mean_speed_mps": g[f"{tag}_test_speed_mps"].mean()})
     with replacing(root / "aggregate.csv") as tmp:
-        pd.DataFrame(agg).to_csv(tmp, index=False)
+        _aggregate(table, list(settings)).to_csv(tmp, index=False)
     return root

@@ -11,7 +11,22 @@ validations run the deterministic policy on the seeds ``train.eval_seed`` + i, s
 abandoned and the next ones started (seeded from the run seed and their index), so a resumed run
 continues exactly as an uninterrupted one would.
 
-Outputs in the run directory: config.json, run.json, metrics.csv (one row per training episode),
+``train()`` is the algorithm; its parts are small factories and objects: :class:`EnvFactory` (a worker's
+env), :class:`Collector` (the worker processes behind the decision hold,
+``latent_mpc.learning.hold.DecisionHold``, which emits one SMDP transition per held decision),
+:func:`new_agent` (TorchRL's SAC with its replay buffer), :class:`Selection` (validations, best_policy
+and the end-of-run tie-break), :class:`TrainLogs` (the CSVs and the ``train.logger``) and the
+checkpoint helpers.
+
+Why not TorchRL's collectors: their policy acts inside the collection loop and they hand back whole
+batches of frames, while here each gradient step overlaps one env step of the workers
+(``step_async`` / ``step_wait``) and the acting policy has seen every update owed before that step;
+each worker keeps its own decision clock; and an exact resume needs episodes that restart, seeded by
+their index, at every checkpoint, since a SUMO simulation cannot be saved in a collector's state.
+Moving to them would reorder the data (a 3,000-step run's policy.pt would no longer be the same).
+
+Outputs in the run directory: config.json, run.json (with the sha256 of every checkpoint file a resume
+read), metrics.csv (one row per training episode), logs/ (with ``train.logger`` other than csv),
 evals.csv (one row per periodic evaluation), checkpoints/step_*/, policy.pt (+ .json), best_policy.pt
 (the best validation; it and the validations that tie it, or come within ``train.finalist_margin`` of
 it, wait in tied/ and, at the end, face ``train.tiebreak_episodes`` further validation seeds:
@@ -306,8 +321,8 @@ class Collector:
 
 def _make_method_env(cfg: Config):
     """A picklable factory: the method's env in whichever process calls it (no oracle for the learned methods)."""
-    return faults.collection_env(method_env(cfg.train.method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[cfg.train.method]),
-                                            cfg.mpc))
+    method = cfg.train.method
+    return faults.collection_env(method_env(method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[method]), cfg.mpc))
 
 
 class EnvFactory:

@@ -1,4 +1,4 @@
-"""What every MPC-driven method records per step, and the goal state the MPCs track."""
+"""What every MPC-driven method records per step, and the goal state the MPCs track from a step's info."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 
 from latent_mpc.config import MPCConfig
 from latent_mpc.control import MPCSolution
+from latent_mpc.control import goal_state as control_goal_state
 from latent_mpc.sim.geometry import to_global
 from latent_mpc.sim.network import Road
 
@@ -13,15 +14,8 @@ STATE_NAMES = ("x", "y", "psi", "v")  # the frenet state entries x_ref sets and 
 
 
 def goal_state(info: dict, cfg: MPCConfig, reference: bool = False) -> np.ndarray:
-    """x_g: the goal point on the road centre, aligned with the road, at ``mpc.goal_speed_mps``; for
-    ours' reference MPC (``reference``) no farther than ``mpc.goal_lookahead_m`` (> 0) ahead of the ego
-    and no faster than its plans' cap."""
-    x_goal, speed = info["x_goal_m"], cfg.goal_speed_mps
-    if reference:
-        speed = min(speed, cfg.v_max_mps)
-        if cfg.goal_lookahead_m > 0:
-            x_goal = min(x_goal, info["ego_frenet"][0] + cfg.goal_lookahead_m)
-    return np.array([x_goal, 0.0, 0.0, speed])
+    """``control.goal_state`` for the goal and ego of an environment step's ``info``."""
+    return control_goal_state(info["x_goal_m"], info["ego_frenet"][0], cfg, reference)
 
 
 def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:

@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 
 from latent_mpc.config import MPCConfig
-from latent_mpc.control import MPCInputError, PlanFollower, ReferenceMPC
-from latent_mpc.methods.common import goal_state, mpc_log
+from latent_mpc.control import ReferenceMPC, ReferenceTracker
+from latent_mpc.methods.common import mpc_log
 from latent_mpc.sim import RingRoadEnv
 
 
@@ -23,33 +23,20 @@ class LatentMPCEnv(gym.Wrapper):
 
     def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig):
         super().__init__(env)
-        self.mpc, self.mpc_cfg = ReferenceMPC(mpc_cfg), mpc_cfg
-        self.follower = PlanFollower(mpc_cfg.ego)
+        self.tracker = ReferenceTracker(ReferenceMPC(mpc_cfg), mpc_cfg.ego)
         low, high = mpc_cfg.ranges.low_high()
         self.action_space = gym.spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32))
         self._info: dict = {}
-        self._u_prev = np.zeros(2)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self.mpc.reset()
-        self.follower.reset()
-        self._u_prev = np.zeros(2)
+        self.tracker.reset()
         self._info = info
         return obs, info
 
     def step(self, z):
-        base = self.env.unwrapped
-        info0 = self._info
-        x_goal = goal_state(info0, self.mpc_cfg, reference=True)
-        nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
-        try:
-            sol = None if nonfinite else self.mpc.solve(info0["ego_frenet"], self._u_prev, x_goal, z)
-        except MPCInputError:
-            sol, nonfinite = None, True
-        u, source = self.follower.control(sol)
+        u, source, sol, nonfinite = self.tracker.control(z, self._info["ego_frenet"], self._info["x_goal_m"])
         obs, reward, terminated, truncated, info = self.env.step(u)
-        self._u_prev = u
-        info["mpc_log"] = mpc_log(base.road, sol, source, nonfinite)
+        info["mpc_log"] = mpc_log(self.env.unwrapped.road, sol, source, nonfinite)
         self._info = info
         return obs, reward, terminated, truncated, info

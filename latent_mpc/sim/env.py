@@ -10,7 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from latent_mpc.config import REASONS, EnvConfig, participant_types
+from latent_mpc.config import REASONS, EnvConfig, participant_types  # noqa: F401 (REASONS: re-exported by sim)
 from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
                                      to_frenet, to_frenet_point, to_global)
 from latent_mpc.sim.lidar import Lidar, range_rate
@@ -290,3 +290,6 @@ class RingRoadEnv(gym.Env):
         self.sim.close()
         self._tmp.cleanup()
 
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="latent_mpc.sim.env:RingRoadEnv")
