@@ -15,7 +15,7 @@ setup: $(STAMP)
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -c requirements.lock -e ".[test,ray]"
+	$(BIN)/pip install --quiet --disable-pip-version-check -c requirements.lock -e ".[test,ray,deploy]"
 	touch $(STAMP)
 
 test: setup

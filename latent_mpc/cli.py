@@ -159,7 +159,8 @@ def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes (one SUMO each)")
     if methods is not None:  # commands that evaluate given policies (not sweep, which trains its own)
         p.add_argument("--methods", default=methods, help="comma-separated methods")
-        p.add_argument("--policy-ours", default=None, help="policy file of ours (default policies/ours.pt)")
+        p.add_argument("--policy-ours", default=None, help="policy file of ours, or an export directory (python -m "
+                       "latent_mpc export) whose controller then drives (default policies/ours.pt)")
         p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
     p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="shortcut for --eval.backend: local processes (default) or a Ray cluster")

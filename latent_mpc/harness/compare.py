@@ -20,6 +20,7 @@ import pandas as pd
 from latent_mpc.atomic import replacing, sha256_file, write_text
 from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
 from latent_mpc import faults
+from latent_mpc.harness.deployed import DeployedController, export_config, export_record, is_export
 from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
 from latent_mpc.harness.episodes import rates, run_episode
 from latent_mpc.harness.logs import EpisodeLogger
@@ -68,18 +69,22 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
                log_steps: bool) -> tuple[list[dict], pd.DataFrame | None, pd.DataFrame | None]:
     """Run ``seeds`` for one method in this process; returns episode rows and optional step logs.
 
-    A learned method runs under its policy file's interface (:func:`policy_config`)."""
+    A learned method runs under its policy file's interface (:func:`policy_config`); an export directory
+    in its place drives through the exported controller (``harness.deployed``) in the control env."""
+    deployed = method in TRAINABLE and is_export(policy)
     if method in TRAINABLE:
         policy = policy or str(default_policy(method))
-        cfg = policy_config(cfg, method, policy)
+        cfg = export_config(cfg, policy) if deployed else policy_config(cfg, method, policy)
     base = _env_for(cfg)
-    env = method_env(method, base, cfg.mpc)
+    env = method_env("vanilla-rl" if deployed else method, base, cfg.mpc)  # an export takes (a, delta)
     if cfg.eval.noise_pct > 0:
         env = ObservationNoise(env, cfg.eval.noise_pct)
-    agent = None
-    if method in TRAINABLE:
-        agent = load_policy(policy, method, env.observation_space.shape[0], cfg, env.action_space)
-    ctl = controller(method, env, cfg, agent)
+    if deployed:
+        ctl = DeployedController(policy, base.road)
+    else:
+        agent = load_policy(policy, method, env.observation_space.shape[0], cfg, env.action_space) \
+            if method in TRAINABLE else None
+        ctl = controller(method, env, cfg, agent)
     logger = EpisodeLogger(cfg.env.ego.length_m, cfg.env.ego.width_m) if log_steps else None
     rows = []
     for j, s in enumerate(seeds):
@@ -101,10 +106,12 @@ def _policy_files(methods: list[str], policies: dict[str, str | None]) -> dict[s
 
 
 def _policy_record(policies: dict[str, str]) -> dict[str, dict]:
-    """For the run's record: each learned method's policy file, its sha256 and the fields its trials take
-    from it."""
-    return {"policies": policies, "policy_sha256": {m: sha256_file(path) for m, path in policies.items()},
-            "policy_interfaces": {m: policy_interface(m, path) for m, path in policies.items()}}
+    """For the run's record: each learned method's policy file (or export: its manifest), its sha256 and the
+    fields its trials take from it."""
+    records = {m: export_record(path) if is_export(path) else (sha256_file(path), policy_interface(m, path))
+               for m, path in policies.items()}
+    return {"policies": policies, "policy_sha256": {m: r[0] for m, r in records.items()},
+            "policy_interfaces": {m: r[1] for m, r in records.items()}}
 
 
 def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | None], label: str = "trials",

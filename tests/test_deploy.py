@@ -1,0 +1,157 @@
+"""Deployment: the shipped policies exported (ONNX actor, serialized MPC, manifest) and run by
+``latent_mpc.deploy`` as the platform runs them; bad input and damaged exports refused."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from latent_mpc.cli import main
+from latent_mpc.config import Config, make_config
+from latent_mpc.deploy import Controller, ExportError, ObservationError
+from latent_mpc.harness.compare import default_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory):
+    root = tmp_path_factory.mktemp("exports")
+    for method in ("ours", "vanilla-rl"):
+        assert main(["export", "--policy", str(default_policy(method)), "--method", method,
+                     "--out", str(root / method)]) == 0
+    return root
+
+
+def _obs(c: Controller, rng: np.random.Generator) -> np.ndarray:
+    low, high = (np.array(c.manifest["observation"][k]) for k in ("low", "high"))
+    return rng.uniform(low, high).astype(np.float32)
+
+
+def test_the_manifest_describes_the_export(exports):
+    man = json.loads((exports / "ours" / "manifest.json").read_text())
+    assert man["observation"]["size"] == len(man["observation"]["names"]) == 77
+    assert man["decision_every"] == 5 and man["step_s"] == 0.1 and man["mpc"]["horizon"] == 50
+    assert set(man["files"]) >= {"actor.onnx", "mpc/solver.casadi", "mpc/problem.json"}
+    assert man["source"]["policy_sha256"] == json.loads(default_policy("ours").with_suffix(".json").read_text())[
+        "sha256"]
+
+
+def test_the_exported_controller_drives_as_the_platform_on_its_observations(exports):
+    """In lockstep on a seeded Table I episode: the decisions agree to float32 precision (ONNX and torch
+    sum in other orders); while the decisions in force are the same (the first hold), so are the commands,
+    warm starts included: the MPC inside the export is the platform's."""
+    from latent_mpc.harness.deployed import lockstep
+
+    steps = list(lockstep(make_config({"env.traffic.mode": "simplified"}), default_policy("ours"), exports / "ours",
+                          [1000], max_steps=40))
+    ranges = np.array(Config().mpc.ranges.low_high()[1]) - np.array(Config().mpc.ranges.low_high()[0])
+    assert len(steps) == 40
+    assert max(np.max(np.abs(z - zd) / ranges) for _, _, z, _, zd, _, _ in steps) < 1e-6
+    first = [s for s in steps if s[1] < 5]  # one decision, held five steps
+    same_z = all(np.array_equal(np.float32(z), np.float32(zd)) for _, _, z, _, zd, _, _ in first)
+    gap = max(np.max(np.abs(u - ud)) for _, _, _, u, _, ud, _ in first)
+    assert gap < 1e-6 if same_z else gap < 1e-2
+
+
+def test_the_exported_vanilla_actor_is_the_policy(exports):
+    from latent_mpc.learning.policy import load_policy
+
+    c = Controller.load(exports / "vanilla-rl")
+    agent = load_policy(default_policy("vanilla-rl"), "vanilla-rl", 77, Config())
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        obs = _obs(c, rng)
+        c.reset()
+        assert np.allclose(c.act(obs), agent.act(obs, deterministic=True), atol=1e-5)
+        assert c.status.source == "policy" and c.status.decided
+
+
+def test_the_decision_is_held_and_the_status_says_what_acted(exports):
+    c = Controller.load(exports / "ours")
+    rng = np.random.default_rng(1)
+    decided = []
+    for k in range(12):
+        a, delta = c.act(_obs(c, rng))
+        decided.append(c.status.decided)
+        assert np.isfinite([a, delta]).all() and c.status.source in ("mpc", "shifted", "stop")
+        assert c.status.converged == (c.status.source == "mpc") and c.status.act_time_s > 0
+    assert decided == [k % 5 == 0 for k in range(12)]  # a decision every decision_every steps
+    c.reset()
+    c.act(_obs(c, rng))
+    assert c.status.decided
+
+
+@pytest.mark.parametrize("bad", [np.full(77, np.nan), np.r_[np.zeros(76), np.inf], np.zeros(76)])
+def test_bad_observations_are_refused_and_no_action_is_returned(exports, bad):
+    c = Controller.load(exports / "ours")
+    c.act(np.r_[100.0, 0.0, 0.0, 5.0, np.full(73, 50.0)])
+    before = c.status
+    with pytest.raises(ObservationError, match="77 finite numbers"):
+        c.act(bad)
+    assert c.status is before  # nothing acted
+
+
+def test_a_damaged_or_mismatched_export_is_refused_at_load_with_what_differs(exports, tmp_path):
+    def copy(name):
+        d = tmp_path / name
+        shutil.copytree(exports / "ours", d)
+        return d
+
+    d = copy("flipped")
+    blob = bytearray((d / "mpc" / "solver.casadi").read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    (d / "mpc" / "solver.casadi").write_bytes(bytes(blob))
+    with pytest.raises(ExportError, match=r"solver.casadi: sha256 .* differs from the manifest"):
+        Controller.load(d)
+    for name, edit, match in [("version", lambda m: m["runtime"].update(casadi="3.0.0"), "serialized with CasADi 3.0.0"),
+                              ("shape", lambda m: m["observation"].update(size=80), "maps 77 observations to 8"),
+                              ("format", lambda m: m.update(format="latent-mpc-export/0"), "format"),
+                              ("missing", lambda m: m["files"].update({"extra.bin": "0" * 64}), "extra.bin: listed")]:
+        d = copy(name)
+        man = json.loads((d / "manifest.json").read_text())
+        edit(man)
+        (d / "manifest.json").write_text(json.dumps(man))
+        with pytest.raises(ExportError, match=match):
+            Controller.load(d)
+
+
+def test_the_runtime_imports_neither_torch_nor_the_simulator(exports):
+    """In a process where importing torch, TorchRL, tensordict, gymnasium or libsumo fails, an export loads
+    and acts."""
+    code = ("import sys\n"
+            "for m in ('torch', 'torchrl', 'tensordict', 'gymnasium', 'libsumo', 'sumolib'):\n"
+            "    sys.modules[m] = None  # import m now raises ImportError\n"
+            "import numpy as np\n"
+            "from latent_mpc.deploy import Controller\n"
+            f"c = Controller.load({str(exports / 'ours')!r})\n"
+            "a, d = c.act(np.r_[100.0, 0.0, 0.0, 5.0, np.full(73, 50.0)])\n"
+            "print(c.status.source, np.isfinite([a, d]).all())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["mpc", "True"]
+
+
+def test_the_harness_drives_with_an_export(exports, tmp_path):
+    """compare --policy-ours DIR: the exported controller in the harness, its MPC columns logged and the
+    manifest's sha256 recorded."""
+    import pandas as pd
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--methods", "ours", "--policy-ours", str(exports / "ours"), "--trials", "2",
+                 "--episode.max-steps", "40", "--out", str(out)]) == 0
+    row = pd.read_csv(out / "table.csv").iloc[0]
+    assert row.method == "ours" and row.solves > 0 and row.converged_pct >= 99
+    info = json.loads((out / "run.json").read_text())
+    assert info["policy_interfaces"]["ours"]["export"] == str(exports / "ours") and info["policy_sha256"]["ours"]
+
+
+def test_the_control_loop_example_runs_at_its_rate(exports):
+    from latent_mpc.deploy.loop import run
+
+    stats = run(exports / "ours", cycles=6)
+    assert stats["cycles"] == 6 and stats["overruns"] == 0 and 0.45 <= stats["wall_s"] <= 1.5
