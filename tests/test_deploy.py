@@ -42,24 +42,23 @@ def test_the_manifest_describes_the_export(exports):
 
 
 def test_the_exported_controller_drives_as_the_platform_on_its_observations(exports):
-    """In lockstep on a seeded Table I episode: the decisions agree to float32 precision (ONNX and torch
-    sum in other orders); while the decisions in force are the same (the first hold), so are the commands,
-    warm starts included: the MPC inside the export is the platform's."""
+    """In lockstep on a seeded Table I episode: the decisions agree to float64 rounding (ONNX and torch sum
+    in other orders), and so do the commands, warm starts included, through the first decisions: the MPC
+    inside the export is the platform's (bit for bit given the same z: test_mpc's save/load test)."""
     from latent_mpc.harness.deployed import lockstep
 
     steps = list(lockstep(make_config({"env.traffic.mode": "simplified"}), default_policy("ours"), exports / "ours",
                           [1000], max_steps=40))
-    ranges = np.array(Config().mpc.ranges.low_high()[1]) - np.array(Config().mpc.ranges.low_high()[0])
+    low, high = (np.array(b) for b in Config().mpc.ranges.low_high())
     assert len(steps) == 40
-    assert max(np.max(np.abs(z - zd) / ranges) for _, _, z, _, zd, _, _ in steps) < 1e-6
-    first = [s for s in steps if s[1] < 5]  # one decision, held five steps
-    same_z = all(np.array_equal(np.float32(z), np.float32(zd)) for _, _, z, _, zd, _, _ in first)
-    gap = max(np.max(np.abs(u - ud)) for _, _, _, u, _, ud, _ in first)
-    assert gap < 1e-6 if same_z else gap < 1e-2
+    assert max(np.max(np.abs(z - zd) / (high - low)) for _, _, z, _, zd, _, _ in steps) < 1e-12
+    assert max(np.max(np.abs(u - ud)) for _, k, _, u, _, ud, _ in steps if k < 15) < 1e-6
 
 
 def test_the_exported_vanilla_actor_is_the_policy(exports):
     from latent_mpc.learning.policy import load_policy
+
+    from latent_mpc.learning.sac import DeterministicPolicy
 
     c = Controller.load(exports / "vanilla-rl")
     agent = load_policy(default_policy("vanilla-rl"), "vanilla-rl", 77, Config())
@@ -67,7 +66,9 @@ def test_the_exported_vanilla_actor_is_the_policy(exports):
     for _ in range(20):
         obs = _obs(c, rng)
         c.reset()
-        assert np.allclose(c.act(obs), agent.act(obs, deterministic=True), atol=1e-5)
+        a = c.act(obs)
+        assert np.allclose(a, DeterministicPolicy(agent).act(obs), atol=1e-12, rtol=0)
+        assert np.allclose(a, agent.act(obs, deterministic=True), atol=1e-5)  # the float32 learner's own
         assert c.status.source == "policy" and c.status.decided
 
 

@@ -1,7 +1,7 @@
 """``python -m latent_mpc export``: a trained policy as a controller that runs without torch or SUMO.
 
-Writes ``actor.onnx`` (the deterministic actor with its observation scaling and action mapping inside:
-what ``SACAgent.act(obs, deterministic=True)`` computes), for ours ``mpc/`` (the reference MPC's
+Writes ``actor.onnx`` (the deterministic policy with its observation scaling and action mapping inside,
+in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours ``mpc/`` (the reference MPC's
 CasADi functions, serialized: the fatrop solver, its roll-outs, cost and trajectory maps and the
 bounds), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC settings, the sha256
 of every file, the source policy and revision). The ONNX graph is checked against the torch actor on
@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 from latent_mpc import __version__
 from latent_mpc.atomic import sha256_file, write_text
@@ -27,35 +26,12 @@ from latent_mpc.control import ReferenceMPC
 from latent_mpc.deploy.runtime import EXPORT_FORMAT, MANIFEST, ExportError
 from latent_mpc.harness.rundir import git_revision, machine, package_versions
 from latent_mpc.learning.policy import load_policy, policy_config
-from latent_mpc.learning.sac import SACAgent
+from latent_mpc.learning.sac import DeterministicPolicy
 from latent_mpc.methods.common import STATE_NAMES
 
 OPSET = 17
 Z_NAMES = [f"{n}_ref" for n in STATE_NAMES] + [f"q_{n}" for n in STATE_NAMES]
 Z_UNITS = ["m (ahead of the ego)", "m", "rad", "m/s", "-", "-", "-", "-"]
-
-
-class DeterministicActor(nn.Module):
-    """obs -> action in the environment's box, as ``SACAgent.act(obs, deterministic=True)``: the normaliser,
-    the actor's MLP, the location of its tanh-Gaussian through TorchRL's safe tanh, the unit box mapped
-    onto the action box."""
-
-    def __init__(self, agent: SACAgent):
-        super().__init__()
-        if not agent.unit:
-            raise ExportError("only policies that act in the unit box (sac.action_space 'unit') can be exported")
-        self.mlp = agent.policy.module[0].module[0]
-        self.register_buffer("loc", agent.norm.loc.detach().clone())
-        self.register_buffer("scale", agent.norm.scale.detach().clone())
-        self.register_buffer("low", agent.low.clone())
-        self.register_buffer("high", agent.high.clone())
-        self.dim = len(agent.low)
-        self.lim = 1.0 - torch.finfo(torch.float32).resolution  # TorchRL's SafeTanhTransform clamps there
-
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        mu = self.mlp((observation - self.loc) / self.scale)[..., : self.dim]
-        a = torch.tanh(mu).clamp(-self.lim, self.lim)
-        return self.low + (a + 1) * (self.high - self.low) / 2
 
 
 def _observation_layout(cfg: Config) -> dict:
@@ -83,13 +59,13 @@ def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None 
     cfg = policy_config(cfg or Config(), method, policy)
     layout = _observation_layout(cfg)
     agent = load_policy(policy, method, layout["size"], cfg)
-    actor = DeterministicActor(agent).eval()
+    actor = DeterministicPolicy(agent).eval()
     out.mkdir(parents=True, exist_ok=True)
-    dummy = torch.zeros(1, layout["size"])
+    dummy = torch.zeros(1, layout["size"], dtype=torch.float64)
     torch.onnx.export(actor, (dummy,), str(out / "actor.onnx"), input_names=["observation"], output_names=["action"],
                       dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, opset_version=OPSET,
                       dynamo=False)
-    _check_actor(out / "actor.onnx", agent, layout, check)
+    _check_actor(out / "actor.onnx", actor, layout, check)
     if method == "ours":
         ReferenceMPC(cfg.mpc).save(out / "mpc")
     side = policy.with_suffix(".json")
@@ -117,19 +93,20 @@ def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None 
     return out
 
 
-def _check_actor(path: Path, agent: SACAgent, layout: dict, n: int) -> None:
-    """The ONNX actor against the torch one on ``n`` random observations inside (and a little past) the
-    observation's ranges: the export is refused (and removed) beyond 1e-6 of the action box's width."""
+def _check_actor(path: Path, actor: DeterministicPolicy, layout: dict, n: int) -> None:
+    """The ONNX actor against the platform's deterministic policy on ``n`` random observations inside (and a
+    little past) the observation's ranges: the export is refused (and removed) beyond 1e-9 of the action
+    box's width (both compute in float64)."""
     import onnxruntime as ort
 
     low, high = np.array(layout["low"]), np.array(layout["high"])
     obs = np.random.default_rng(0).uniform(low - 0.1 * (high - low), high + 0.1 * (high - low),
-                                           size=(n, len(low))).astype(np.float32)
+                                           size=(n, len(low))).astype(np.float32).astype(np.float64)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     got = sess.run(None, {"observation": obs})[0]
-    want = agent.act(obs, deterministic=True)
-    gap = float(np.max(np.abs(got - want) / (agent.high - agent.low).numpy()))
-    if not gap <= 1e-6:
+    want = actor.act(obs)
+    gap = float(np.max(np.abs(got - want) / (actor.high - actor.low).numpy()))
+    if not gap <= 1e-9:
         shutil.rmtree(path.parent)
-        raise ExportError(f"the ONNX actor differs from the torch actor by {gap:.2e} of the action range; nothing "
-                          "exported")
+        raise ExportError(f"the ONNX actor differs from the platform's policy by {gap:.2e} of the action range; "
+                          "nothing exported")

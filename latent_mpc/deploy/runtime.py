@@ -138,13 +138,13 @@ class Controller:
         ``x_goal_m`` (the goal along the route [m]) give the MPC its state in double precision (else from
         ``obs``). ObservationError for an observation of the wrong length or with NaN/inf."""
         t0 = time.perf_counter()
-        o = np.asarray(obs, dtype=np.float32).reshape(-1)
+        o = np.asarray(obs, dtype=np.float64).reshape(-1)
         if o.shape != (self.obs_size,) or not np.all(np.isfinite(o)):
             raise ObservationError(f"observation must be {self.obs_size} finite numbers (the manifest's layout), got "
                                    f"{o.size} with {int(np.sum(~np.isfinite(o)))} non-finite")
         decided = self._left == 0
         if decided:
-            self._decision = self._actor.run(None, {self._input: o[None]})[0][0].astype(np.float64)
+            self._decision = self._actor.run(None, {self._input: o[None]})[0][0]
             self._left = self.every
         self._left -= 1
         self.solution = None  # the MPC's solve of this step (an MPCSolution), for logs and pictures

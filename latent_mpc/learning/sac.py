@@ -75,6 +75,50 @@ def _mlp(in_dim: int, out_dim: int, cfg: SACConfig, layer_norm: bool = False) ->
                activation_class=nn.LeakyReLU, **norm)
 
 
+class DeterministicPolicy(nn.Module):
+    """obs -> action in the environment's box: the policy that acts in evaluation, in float64.
+
+    The normaliser, the actor's MLP, the location of its tanh-Gaussian through TorchRL's safe tanh
+    (clamped at 1 - float32 resolution), [-1, 1] mapped affinely onto the action box: what
+    :meth:`SACAgent.act` computes with ``deterministic=True``, written with elementary operations in
+    double precision so that another runtime (the ONNX export, ``latent_mpc.deploy``) computes the same
+    actions to ~1e-14, where float32 matrix products of two libraries differ by ~1e-6 of the range and
+    the MPC downstream turns that into other plans. A copy: later updates of the agent do not reach it.
+    """
+
+    def __init__(self, agent: "SACAgent"):
+        super().__init__()
+        layers = list(agent.policy.module[0].module[0])
+        if not all(isinstance(m, (nn.Linear, nn.LeakyReLU)) for m in layers):
+            raise ValueError(f"the actor's MLP has layers other than Linear and LeakyReLU: {layers}")
+        self.weights = nn.ParameterList([nn.Parameter(m.weight.detach().double().T.clone(), requires_grad=False)
+                                         for m in layers if isinstance(m, nn.Linear)])
+        self.biases = nn.ParameterList([nn.Parameter(m.bias.detach().double().clone(), requires_grad=False)
+                                        for m in layers if isinstance(m, nn.Linear)])
+        slopes = {m.negative_slope for m in layers if isinstance(m, nn.LeakyReLU)}
+        self.register_buffer("slope", torch.tensor(slopes.pop() if slopes else 0.0, dtype=torch.float64))
+        for name in ("loc", "scale"):
+            self.register_buffer(name, getattr(agent.norm, name).detach().double().clone())
+        self.register_buffer("low", agent.low.double().clone())
+        self.register_buffer("high", agent.high.double().clone())
+        self.register_buffer("lim", torch.tensor(1.0 - torch.finfo(torch.float32).resolution, dtype=torch.float64))
+        self.dim = len(agent.low)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        x = (observation - self.loc) / self.scale
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = torch.matmul(x, w) + b
+            if i < len(self.weights) - 1:
+                x = torch.where(x >= 0, x, x * self.slope)  # LeakyReLU (ONNX's takes its slope as float32)
+        a = torch.minimum(torch.maximum(torch.tanh(x[..., : self.dim]), -self.lim), self.lim)
+        return self.low + (a + 1) * (self.high - self.low) / 2
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action(s) for raw observation(s) (..., obs_dim)."""
+        return self(torch.as_tensor(np.asarray(obs), dtype=torch.float64)).numpy()
+
+
 class SACAgent:
     """Networks, loss, optimisers, replay buffer and normaliser of one SAC learner."""
 

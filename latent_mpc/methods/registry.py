@@ -21,7 +21,7 @@ import numpy as np
 from baselines.oracle_mpc import hard_mpc, soft_mpc
 from baselines.vanilla_rl import ControlGuard
 from latent_mpc.config import METHODS, Config, MPCConfig
-from latent_mpc.learning.sac import SACAgent
+from latent_mpc.learning.sac import DeterministicPolicy, SACAgent
 from latent_mpc.methods.ours import LatentMPCEnv
 from latent_mpc.sim import RingRoadEnv
 
@@ -36,11 +36,12 @@ def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig) -> gym.Env:
 
 
 class PolicyController:
-    """A trained SAC policy as a controller (deterministic: the mode of the tanh-Gaussian), deciding
-    every ``sac.decision_every`` steps and holding its action in between, as in training."""
+    """A trained SAC policy as a controller (deterministic: the location of the tanh-Gaussian, computed in
+    float64: ``learning.sac.DeterministicPolicy``), deciding every ``sac.decision_every`` steps and
+    holding its action in between, as in training."""
 
     def __init__(self, agent: SACAgent):
-        self.agent = agent
+        self.policy = DeterministicPolicy(agent)
         self.every = agent.every
         self._left, self._action = 0, None
 
@@ -50,7 +51,7 @@ class PolicyController:
 
     def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
         if self._left == 0:
-            self._action, self._left = self.agent.act(obs, deterministic=True), self.every
+            self._action, self._left = self.policy.act(obs), self.every
         self._left -= 1
         return self._action
 
