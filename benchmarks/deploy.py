@@ -4,8 +4,8 @@
 1. Exports the policy (default: the shipped ``policies/ours.pt``).
 2. Lockstep on ``--episodes`` Table I episodes (seeds 1000+): the platform's ours drives and the export acts
    on every one of its observations (with the environment's double-precision state); per step the gap in z
-   and in (a, delta), and the export's ``act()`` time with this process pinned to one core and
-   onnxruntime on one thread.
+   and in (a, delta). Then the export drives the same episodes itself in a process without torch, pinned to
+   one core with onnxruntime on one thread: its ``act()`` and MPC solve times.
 3. ``--trials N``: ``compare --methods ours`` on Table I's first N trials with the policy file and with the
    export, same machine, trial by trial.
 
@@ -30,25 +30,68 @@ from latent_mpc.harness.deployed import lockstep
 
 def equivalence(policy: Path, export: Path, episodes: int) -> pd.DataFrame:
     """One row per step of the lockstep episodes."""
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as a vehicle's controller would have
     cfg = make_config({"env.traffic.mode": "simplified"})
     ranges = np.subtract(*reversed(cfg.mpc.ranges.low_high()))
-    rows = [{"seed": s, "step": k, "dz_abs": float(np.max(np.abs(z - zd))), "dz_rel": float(np.max(np.abs(z - zd)
-                                                                                                   / ranges)),
-             "du": float(np.max(np.abs(u - ud))), "act_s": t}
-            for s, k, z, u, zd, ud, t in lockstep(cfg, policy, export, list(range(1000, 1000 + episodes)))]
-    return pd.DataFrame(rows)
+    return pd.DataFrame([{"seed": s, "step": k, "dz_abs": float(np.max(np.abs(z - zd))),
+                          "dz_rel": float(np.max(np.abs(z - zd) / ranges)), "du": float(np.max(np.abs(u - ud)))}
+                         for s, k, z, u, zd, ud, _, _ in lockstep(cfg, policy, export,
+                                                                   list(range(1000, 1000 + episodes)))])
 
 
-def report(df: pd.DataFrame) -> str:
+LATENCY = """
+import os, sys, time, json
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, as a vehicle's controller would have
+import numpy as np
+from baselines.vanilla_rl import ControlGuard
+from latent_mpc.config import make_config
+from latent_mpc.harness.deployed import DeployedController, export_config
+from latent_mpc.sim import RingRoadEnv
+cfg = export_config(make_config({"env.traffic.mode": "simplified"}), sys.argv[1])
+env = ControlGuard(RingRoadEnv(cfg.env))
+ctl = DeployedController(sys.argv[1], env.unwrapped.road)
+out = {"act": [], "solve": [], "converged": []}
+for seed in range(1000, 1000 + int(sys.argv[2])):
+    obs, info = env.reset(seed=seed)
+    ctl.reset()
+    while True:
+        u = ctl(obs, info)
+        st = ctl.controller.status
+        out["act"].append(st.act_time_s); out["solve"].append(st.solve_time_s); out["converged"].append(st.converged)
+        obs, _, term, trunc, info = env.step(u)
+        if term or trunc:
+            break
+env.close()
+assert "torch" not in sys.modules
+print(json.dumps(out))
+"""
+
+
+def latency(export: Path, episodes: int) -> dict:
+    """The export driving Table I's first ``episodes`` episodes itself, in a process without torch, pinned
+    to one core with onnxruntime on one thread: per step its act() and MPC solve times [s] and convergence."""
+    import json
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run([sys.executable, "-c", LATENCY, str(export), str(episodes)], capture_output=True,
+                         text=True, check=True, env=env, cwd=Path(__file__).resolve().parents[1])
+    return {k: np.array(v) for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
+
+
+def report(df: pd.DataFrame, lat: dict) -> str:
     first = df[df.du > 1e-6].groupby("seed").step.min().reindex(df.seed.unique())
-    t = df.act_s * 1e3
+    act, solve = lat["act"] * 1e3, lat["solve"] * 1e3
     return "\n".join([
         "| episodes | steps | max abs z gap | max z gap / range | steps with (a, delta) within 1e-6 | first step past "
-        "1e-6 (median, min) | act() p50 / p99 / max ms |", "|---" * 7 + "|",
+        "1e-6 (median, min) |", "|---" * 6 + "|",
         f"| {df.seed.nunique()} | {len(df)} | {df.dz_abs.max():.2e} | {df.dz_rel.max():.2e} | "
-        f"{100 * np.mean(df.du <= 1e-6):.1f} % | {first.median():.0f}, {first.min():.0f} | "
-        f"{t.median():.2f} / {np.percentile(t, 99):.2f} / {t.max():.2f} |"])
+        f"{100 * np.mean(df.du <= 1e-6):.1f} % | {first.median():.0f}, {first.min():.0f} |", "",
+        "| the export driving, one core | steps | act() p50 / p99 / max ms | MPC solve p50 / p99 ms | converged % |",
+        "|---" * 5 + "|",
+        f"| {df.seed.nunique()} episodes | {len(act)} | {np.median(act):.2f} / {np.percentile(act, 99):.2f} / "
+        f"{act.max():.2f} | {np.median(solve):.2f} / {np.percentile(solve, 99):.2f} | "
+        f"{100 * np.mean(lat['converged']):.2f} |"])
 
 
 def table1(policy: Path, export: Path, trials: int, out: Path) -> str:
@@ -85,7 +128,7 @@ def main() -> None:
         print(table1(Path(args.policy), export, args.trials, out))
     df = equivalence(Path(args.policy), export, args.episodes)
     df.to_csv(out / "lockstep.csv", index=False)
-    print(report(df))
+    print(report(df, latency(export, args.episodes)))
 
 
 if __name__ == "__main__":

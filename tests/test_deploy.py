@@ -51,8 +51,8 @@ def test_the_exported_controller_drives_as_the_platform_on_its_observations(expo
                           [1000], max_steps=40))
     low, high = (np.array(b) for b in Config().mpc.ranges.low_high())
     assert len(steps) == 40
-    assert max(np.max(np.abs(z - zd) / (high - low)) for _, _, z, _, zd, _, _ in steps) < 1e-12
-    assert max(np.max(np.abs(u - ud)) for _, k, _, u, _, ud, _ in steps if k < 15) < 1e-6
+    assert max(np.max(np.abs(z - zd) / (high - low)) for _, _, z, _, zd, _, _, _ in steps) < 1e-12
+    assert max(np.max(np.abs(u - ud)) for _, k, _, u, _, ud, _, _ in steps if k < 15) < 1e-6
 
 
 def test_the_exported_vanilla_actor_is_the_policy(exports):

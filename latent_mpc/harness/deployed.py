@@ -60,7 +60,7 @@ class DeployedController:
 def lockstep(cfg: Config, policy: str | Path, export: str | Path, seeds: list[int], max_steps: int | None = None):
     """The platform's ours (``policy``) drives; on each of its observations the export (``export``) acts too.
     Yields, per step, (seed, step, the platform's z and commanded (a, delta), the export's z and (a, delta), the
-    export's act() time [s])."""
+    export's act() time [s], its inputs (observation, frenet state, goal [m]))."""
     from latent_mpc.learning.policy import load_policy, policy_config
     from latent_mpc.methods.registry import PolicyController, method_env
     from latent_mpc.sim import RingRoadEnv
@@ -76,10 +76,11 @@ def lockstep(cfg: Config, policy: str | Path, export: str | Path, seeds: list[in
             dep.reset()
             for k in range(max_steps or cfg.env.episode.max_steps):
                 z = ctl(obs, info)
-                u_dep = dep.act(obs, info["ego_frenet"], info["x_goal_m"])
+                inputs = (obs, info["ego_frenet"], info["x_goal_m"])
+                u_dep = dep.act(*inputs)
                 obs, _, term, trunc, info = env.step(z)
                 u = env.tracker.u_prev  # the command ours gave (info["control"] is what the actuator made of it)
-                yield seed, k, z, u, dep.status.decision, np.array(u_dep), dep.status.act_time_s
+                yield seed, k, z, u, dep.status.decision, np.array(u_dep), dep.status.act_time_s, inputs
                 if term or trunc:
                     break
     finally:
