@@ -109,7 +109,8 @@ def test_a_damaged_or_mismatched_export_is_refused_at_load_with_what_differs(exp
     (d / "mpc" / "solver.casadi").write_bytes(bytes(blob))
     with pytest.raises(ExportError, match=r"solver.casadi: sha256 .* differs from the manifest"):
         Controller.load(d)
-    for name, edit, match in [("version", lambda m: m["runtime"].update(casadi="3.0.0"), "serialized with CasADi 3.0.0"),
+    for name, edit, match in [("version", lambda m: m["runtime"].update(casadi="3.0.0"),
+                               "serialized with CasADi 3.0.0"),
                               ("shape", lambda m: m["observation"].update(size=80), "maps 77 observations to 8"),
                               ("format", lambda m: m.update(format="latent-mpc-export/0"), "format"),
                               ("missing", lambda m: m["files"].update({"extra.bin": "0" * 64}), "extra.bin: listed")]:

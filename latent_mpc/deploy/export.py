@@ -1,11 +1,11 @@
 """``python -m latent_mpc export``: a trained policy as a controller that runs without torch or SUMO.
 
 Writes ``actor.onnx`` (the deterministic policy with its observation scaling and action mapping inside,
-in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours ``mpc/`` (the reference MPC's
-CasADi functions, serialized: the fatrop solver, its roll-outs, cost and trajectory maps and the
-bounds), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC settings, the sha256
-of every file, the source policy and revision). The ONNX graph is checked against the torch actor on
-random observations before the export is written. This module runs on the platform (torch, SUMO);
+in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours
+``mpc/`` (the reference MPC's CasADi functions, serialized: the fatrop solver, its roll-outs, cost and
+trajectory maps and the bounds), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC
+settings, the sha256 of every file, the source policy and revision). The ONNX graph is checked against the
+platform's policy on random observations before the export is written. This module runs on the platform (torch, SUMO);
 ``latent_mpc.deploy.runtime`` reads what it writes.
 """
 
