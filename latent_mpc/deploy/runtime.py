@@ -16,7 +16,6 @@ its first four entries) unless the caller passes the state it has in double prec
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from latent_mpc.atomic import sha256_file
 from latent_mpc.config import EgoConfig, MPCConfig, build, flatten
 from latent_mpc.control import ReferenceMPC, ReferenceTracker
 
@@ -55,10 +55,6 @@ class StepStatus:
         return self.source in ("shifted", "stop")
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def read_manifest(root: str | Path) -> dict:
     """The manifest of the export in ``root``, its files checked against their sha256; ExportError otherwise."""
     root = Path(root)
@@ -72,7 +68,7 @@ def read_manifest(root: str | Path) -> dict:
         path = root / name
         if not path.exists():
             raise ExportError(f"{path}: listed in the manifest but missing")
-        got = _sha256(path)
+        got = sha256_file(path)
         if got != want:
             raise ExportError(f"{path}: sha256 {got[:12]}... differs from the manifest's {want[:12]}... (damaged or "
                               "replaced)")

@@ -119,7 +119,7 @@ def sweep(given: dict, methods: list[str], seeds: list[int], settings: dict[str,
             raise ConfigError(f"train.method: {m!r} is not trainable; choose from {', '.join(TRAINABLE)}")
     base = make_config({**given, "train.method": methods[0]}, defaults)
     combos = [dict(zip(settings, values)) for values in itertools.product(*settings.values())] or [{}]
-    grid = []  # (method, setting, seed, values, run) of every run, checked before anything is written
+    grid = []  # (method, setting, seed, training config, evaluation config, run name), all checked first
     for m, setting in itertools.product(methods, combos):
         values = {**given, "train.method": m}
         for path, text in setting.items():
@@ -128,7 +128,8 @@ def sweep(given: dict, methods: list[str], seeds: list[int], settings: dict[str,
                 make_config(values, defaults, train=True)
             except ValueError as exc:  # a ConfigError, or a value its type cannot parse
                 raise ConfigError(f"--set {path}={text}: {exc}") from exc
-        grid += [(m, setting, sd, {**values, "train.seed": sd}, _run_name(m, setting, sd)) for sd in seeds]
+        grid += [(m, setting, sd, make_config({**values, "train.seed": sd}, defaults, train=True),
+                  make_config({**values, "train.seed": sd}, defaults), _run_name(m, setting, sd)) for sd in seeds]
     if out and (Path(out) / "run.json").exists():  # the same sweep started again: finish what is missing
         root = Path(out)
         log.info(f"[sweep] continuing {root}: finished runs and evaluations are kept, interrupted runs resume")
@@ -137,14 +138,14 @@ def sweep(given: dict, methods: list[str], seeds: list[int], settings: dict[str,
         write_run_info(root, base, seeds[0], {"kind": "sweep", "methods": methods, "seeds": seeds,
                                               "settings": settings})
     ev = base.eval
-    jobs = [Job(name, _train_job, (make_config(v, defaults, train=True), str(root / name)),
-                cpus=base.train.workers + 1) for _, _, _, v, name in grid]
+    jobs = [Job(name, _train_job, (train_cfg, str(root / name)), cpus=base.train.workers + 1)
+            for _, _, _, train_cfg, _, name in grid]
     log.info(f"[sweep] {len(jobs)} training run(s) on the {ev.backend} backend")
     with session(ev.backend, ev.workers, ev.ray_address):  # one Ray session for the trainings and evaluations
         run_jobs(jobs, ev.backend, ev.workers, ev.ray_address, ev.retries,
                  on_result=lambda job, r: log.info(f"[sweep] finished {job.key}"))
-        rows = [{"run": name, "method": m, **setting, "seed": sd, **_evaluate(make_config(v, defaults), m, root / name)}
-                for m, setting, sd, v, name in grid]
+        rows = [{"run": name, "method": m, **setting, "seed": sd, **_evaluate(eval_cfg, m, root / name)}
+                for m, setting, sd, _, eval_cfg, name in grid]
     table = pd.DataFrame(rows)
     with replacing(root / "sweep.csv") as tmp:
         table.to_csv(tmp, index=False)
