@@ -5,7 +5,8 @@ the workers step (overlapped, as ``train`` does).
 Uniformly random actions (SAC's exploration phase) for ours (every env step solves the MPC) and
 Vanilla-RL; the learner does the recipe's ``sac.updates_per_round / sac.update_every`` gradient steps
 per env step on a pre-filled buffer, with ``--threads`` torch threads (default: ``train.threads``).
-Prints the median and p5 over repeats.
+Prints the median and p5 over repeats, and where a step's time goes: its wall time per worker against
+the mean MPC solve and ``env.step()`` times of the same steps (the platform's own share is the rest).
 Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3] [--threads 1]``.
 """
 
@@ -22,8 +23,9 @@ from latent_mpc.config import TrainConfig, make_config
 from latent_mpc.harness.train import Collector, EnvFactory, new_agent, probe_spaces
 
 
-def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, float]:
-    """(env steps/s, updates/s) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
+def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, ...]:
+    """(env steps/s, updates/s, ms per env step, its mean MPC solve ms, its mean env.step() ms) of ``steps``
+    env steps; mode: 'collect' | 'serial' | 'overlap'."""
     cfg = make_config({"train.method": method, "train.workers": workers}, train=True)
     spaces = probe_spaces(EnvFactory(cfg))
     agent = new_agent(cfg, spaces, seed)  # as train() builds it
@@ -53,7 +55,9 @@ def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[
         dt = time.perf_counter() - t0
     finally:
         col.close()
-    return n / dt, done_updates / dt
+    tot = col.totals  # the steps received (the first reset's are not steps)
+    per_step = 1e3 / tot["steps"]
+    return n / dt, done_updates / dt, 1e3 * dt * workers / n, tot["solve_s"] * per_step, tot["env_step_s"] * per_step
 
 
 def main() -> None:
@@ -64,7 +68,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"{args.repeats} repeats x {args.steps} env steps, torch threads {args.threads}")
-    print("| method | workers | learning | env steps/s (median, p5) | updates/s | vs serial |\n|---|---|---|---|---|---|")
+    print("| method | workers | learning | env steps/s (median, p5) | updates/s | vs serial | ms a step per worker | "
+          "MPC solve ms | env.step() ms | step / (solve + env.step) |\n|---|---|---|---|---|---|---|---|---|---|")
     for method in ("ours", "vanilla-rl"):
         for w in (1, 2):
             serial = None
@@ -73,8 +78,10 @@ def main() -> None:
                 med = float(np.median(r[:, 0]))
                 serial = med if mode == "serial" else serial
                 rel = f"{med / serial:.2f}x" if mode == "overlap" else ("1" if mode == "serial" else "-")
+                step, solve, env = (float(np.mean(r[:, i])) for i in (2, 3, 4))
                 print(f"| {method} | {w} | {mode} | {med:.1f}, {np.percentile(r[:, 0], 5):.1f} | "
-                      f"{np.median(r[:, 1]):.1f} | {rel} |", flush=True)
+                      f"{np.median(r[:, 1]):.1f} | {rel} | {step:.2f} | {solve:.2f} | {env:.2f} | "
+                      f"{step / (solve + env):.2f} |", flush=True)
 
 
 if __name__ == "__main__":

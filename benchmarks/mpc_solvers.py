@@ -12,7 +12,9 @@ constant-speed cars (the paper preset for a few steps only: it is slow).
 Prints per preset: median and p95 solve time, converged %, mean iterations and starts, cost gap
 (share within +-0.1 %; share at most 0.1 % worse, since the problem is nonconvex and a warm-started
 plan often keeps a better local optimum than a cold start finds; mean, max, min) and the speed-up
-against ``paper`` measured in the same run.
+against ``paper`` measured in the same run. The default preset is measured compiled (``mpc.compile
+wait``: the first run compiles each problem once, 15-150 s, into the cache), interpreted, and as it was
+before issue 45 (interpreted, fatrop's mu_init 0.1).
 Run: ``.venv/bin/python benchmarks/mpc_solvers.py [--steps 200] [--seeds 0,1]``.
 """
 
@@ -28,7 +30,10 @@ from latent_mpc.control import HardMPC, ReferenceMPC, SoftMPC
 from latent_mpc.control.probe import closed_loop, safety_loop, z_sequence
 
 PRESETS = {  # name -> MPCConfig overrides; the problems of those marked * are also solved by 'paper'
-    "fast (fatrop) *": {"solver": "fast", "backend": "fatrop"},
+    "fast (fatrop) *": {"solver": "fast", "backend": "fatrop", "compile": "wait"},
+    "fast (fatrop), interpreted *": {"solver": "fast", "backend": "fatrop", "compile": "off"},
+    "fast (fatrop), interpreted, mu_init 0.1 (before #45) *": {"solver": "fast", "backend": "fatrop",
+                                                                "compile": "off", "mu_init": 0.1},
     "fast (fatrop), best of warm and cold start *": {"solver": "fast", "all_starts": True},
     "fast (ipopt) *": {"solver": "fast", "backend": "ipopt"},
     "fast (fatrop), cold start only": {"solver": "fast", "warm_start": False},
@@ -78,7 +83,8 @@ def main() -> None:
         rp = safety_loop(cls(MPCConfig(solver="paper")), args.safety_paper_steps)
         base = float(np.median(rp["t"]) * 1e3)
         print(row(f"{cls.__name__}/paper | cars", rp["t"], rp["it"], rp["ok"], rp["starts"]))
-        for name in ("fast (fatrop) *", "fast (ipopt) *"):
+        for name in ("fast (fatrop) *", "fast (fatrop), interpreted *", "fast (fatrop), interpreted, mu_init 0.1 "
+                     "(before #45) *", "fast (ipopt) *"):
             r = safety_loop(cls(dataclasses.replace(MPCConfig(), **PRESETS[name])), args.safety_steps)
             print(row(f"{cls.__name__}/{name.rstrip(' *')} | cars", r["t"], r["it"], r["ok"], r["starts"], None, base))
 

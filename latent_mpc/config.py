@@ -385,6 +385,8 @@ class MPCConfig:
     max_iter: int = F(0, "solver iteration cap per start; 0 = the preset's (paper 1000, fast 200, authors 100) [-]")
     tol: float = F(0.0, "solver convergence tolerance; 0 = the preset's (paper 1e-6, fast and authors 1e-4 on "
                         "their own, for fast the scaled, objective) [-]")
+    mu_init: float = F(0.0, "initial barrier parameter; 0 = the preset's (fast with fatrop 1e-3, else IPOPT's 0.1) "
+                            "[-]")
     max_wall_time_s: float = F(0.0, "IPOPT wall-time budget per start, 0 = none (checked between iterations; "
                                     "fatrop has none) [s]")
     warm_start: bool = F(True, "fast solver: start from the previous converged plan, shifted and rolled out from the "
@@ -394,6 +396,12 @@ class MPCConfig:
     backend: Literal["fatrop", "ipopt"] = F(
         "fatrop", "NLP solver of the 'fast' preset: 'fatrop' or 'ipopt' (both multiple shooting)")
     ipopt_extra: str = F("", "extra IPOPT options 'name=value;name=value' (numbers parsed), e.g. 'mu_init=1e-6'")
+    compile: Literal["background", "wait", "off"] = F(
+        "background", "fast preset with fatrop: compile the solver's functions to C (the same bits; cached in "
+                      "$LATENT_MPC_CACHE_DIR or ~/.cache/latent-mpc/casadi): 'background' solves interpreted until "
+                      "a detached compile has cached it (swapped in at an episode start), 'wait' compiles first "
+                      "(2-150 s once per problem), 'off' never; no compiler on PATH or LATENT_MPC_DISABLE_COMPILE=1: "
+                      "interpreted")
 
     @property
     def v_max_mps(self) -> float:
@@ -417,6 +425,7 @@ class MPCConfig:
                    getattr(self, name))
         _check(self.max_iter >= 0, "mpc.max_iter", "must be >= 1, or 0 for the preset's", self.max_iter)
         _check(self.tol >= 0, "mpc.tol", "must be > 0, or 0 for the preset's", self.tol)
+        _check(self.mu_init >= 0, "mpc.mu_init", "must be > 0, or 0 for the preset's", self.mu_init)
         _check(self.max_wall_time_s >= 0, "mpc.max_wall_time_s", "must be >= 0", self.max_wall_time_s)
 
 

@@ -3,11 +3,15 @@ after each test (the module-scoped fixture is closed at module end)."""
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import pytest
 
 warnings.filterwarnings("ignore", message=".*pyarrow.*")
+# Solvers stay interpreted (the same bits as compiled, tested in test_mpc.py): a suite on a fresh machine
+# would otherwise spend minutes compiling each problem it builds once.
+os.environ.setdefault("LATENT_MPC_DISABLE_COMPILE", "1")
 
 from latent_mpc.config import EnvConfig  # noqa: E402
 

@@ -1,5 +1,8 @@
 """Reference MPC and Hard/Soft-MPC on the real CasADi/IPOPT (no SUMO)."""
 
+import dataclasses
+import time
+
 import numpy as np
 import pytest
 
@@ -27,7 +30,7 @@ def paper():
 def test_dynamics_match_the_simulator(fast):
     ego, dt = fast.cfg.ego, fast.cfg.dt_s
     x, u = np.array([3.0, 0.5, 0.1, 6.0]), np.array([1.2, -0.2])
-    assert np.allclose(np.array(fast._F(x, u)).reshape(-1), bicycle_step(x, u, ego, dt), atol=1e-12)
+    assert np.allclose(fast._call["F"](x, u)[0], bicycle_step(x, u, ego, dt), atol=1e-12)
     sol = fast.solve(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), GOAL, Z0)
     sim = [sol.x[0]]
     for k in range(fast.N):
@@ -260,3 +263,80 @@ GOLDEN = [  # (x, y, psi, v, a, delta) after each step; regenerate only for an i
     [1.869989409, 0.506294577, 0.006793471, 5.800000018, 4.500000045, -0.005475567],
     [2.449986161, 0.508236176, 0.005403136, 6.250000022, 4.500000045, -0.00344588],
 ]
+
+
+def _plans(m, zs):
+    """Every plan of a closed loop over ``zs`` (the model driven by each first control)."""
+    m.reset()
+    x, u, out = np.array([0.0, 0.0, 0.0, 2.0]), np.zeros(2), []
+    for z in zs:
+        s = m.solve(x, u, GOAL, z)
+        assert s.success
+        out.append(s.x)
+        u = s.u[0]
+        x = m.model_step(x, u)
+    return np.array(out)
+
+
+@pytest.fixture
+def compiling(monkeypatch, tmp_path):
+    """Compiling allowed (the suite disables it), into a fresh cache."""
+    monkeypatch.delenv("LATENT_MPC_DISABLE_COMPILE", raising=False)
+    monkeypatch.setenv("LATENT_MPC_CACHE_DIR", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_a_compiled_solver_plans_the_same_bits_and_is_cached(compiling):
+    """mpc.compile: with gcc the solver is compiled once into the cache and plans bit for bit as the
+    interpreted one over a jumping-z closed loop; a second build loads the cached file without compiling;
+    a corrupt cache file is dropped with a warning and the interpreted solver plans on."""
+    from latent_mpc.control.functions import compiler
+
+    cfg = MPCConfig(horizon=8)
+    zs = z_sequence(np.random.default_rng(5), 30, "jump")
+    interpreted = _plans(ReferenceMPC(dataclasses.replace(cfg, compile="off")), zs)
+    if compiler() is None:  # a machine without a compiler: the fallback, warned once
+        with pytest.warns(RuntimeWarning, match="no C compiler"):
+            m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+        assert m._solver.compiled is None and np.array_equal(_plans(m, zs), interpreted)
+        return
+    m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+    assert m._solver.compiled is not None and m._call["solver"].f is m._solver.compiled
+    assert np.array_equal(_plans(m, zs), interpreted)
+    (cached,) = compiling.glob("*.casadi")
+    stamp = cached.stat().st_mtime_ns
+    again = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+    assert again._solver.compiled is not None and cached.stat().st_mtime_ns == stamp  # loaded, not rebuilt
+    assert sorted(p.suffix for p in compiling.iterdir()) == [".casadi", ".log"]  # no lock, job or oracle left
+    cached.write_bytes(cached.read_bytes()[:1000])
+    with pytest.warns(RuntimeWarning, match="unusable"):
+        broken = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+    assert broken._solver.compiled is None and not cached.exists()
+    assert np.array_equal(_plans(broken, zs), interpreted)
+
+
+def test_a_background_compile_is_swapped_in_at_an_episode_start(compiling):
+    """mpc.compile background: the build returns at once and solves interpreted; once the detached compile
+    has written its cache file, the next reset() solves with it."""
+    from latent_mpc.control.functions import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler: the fallback is tested above")
+    m = ReferenceMPC(MPCConfig(horizon=6, compile="background"))
+    assert m._solver.compiled is None
+    deadline = time.monotonic() + 120
+    while not list(compiling.glob("*.casadi")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    m.reset()
+    assert m._call["solver"].f is m._solver.compiled is not None
+    assert m.solve(np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2), GOAL, Z0).success
+
+
+def test_without_a_compiler_on_path_the_solver_stays_interpreted(compiling, monkeypatch):
+    monkeypatch.setenv("PATH", str(compiling))  # no gcc, no cc
+    from latent_mpc.control import functions
+
+    functions._warned.clear()
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        m = ReferenceMPC(MPCConfig(horizon=6, compile="wait"))
+    assert m._solver.compiled is None and m.solve(np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2), GOAL, Z0).success

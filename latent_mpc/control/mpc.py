@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from latent_mpc.config import MPCConfig
+from latent_mpc.control.functions import Bound, Solver
 from latent_mpc.control.model import discrete_step
 
 NX, NU = 4, 2
@@ -61,6 +62,7 @@ class Preset:
     max_iter: int
     q_u: tuple[float, float]
     q_du: tuple[float, float]
+    mu_init: float  # initial barrier parameter (IPOPT's and fatrop's default: 0.1)
 
 
 def preset(cfg: MPCConfig) -> Preset:
@@ -69,10 +71,16 @@ def preset(cfg: MPCConfig) -> Preset:
         return (cfg.tol or tol), (cfg.max_iter or max_iter)
 
     if cfg.solver == "paper":
-        return Preset("single", "euler", 1, "ipopt", False, False, *own(1e-6, 1000), cfg.q_u, cfg.q_du)
+        return Preset("single", "euler", 1, "ipopt", False, False, *own(1e-6, 1000), cfg.q_u, cfg.q_du,
+                      cfg.mu_init or 0.1)
     if cfg.solver == "fast":
-        return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du)
-    return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0))
+        # fatrop from a primal warm start at mu_init 1e-3: a third fewer iterations than at 0.1, same optima
+        # (benchmarks/mpc_solvers.py); IPOPT keeps 0.1
+        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" else 0.1)
+        return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du,
+                      mu)
+    return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0),
+                  cfg.mu_init or 0.1)
 
 
 @dataclass
@@ -119,7 +127,7 @@ class _Planner:
 
     variant = "reference"
     #: the built problem's CasADi functions, one serialized file each
-    FUNCTIONS = ("solver", "traj", "cost", "F", "F_clip", "roll", "roll_clip")
+    FUNCTIONS = ("solver", "traj", "cost", "F", "F_clip", "roll", "roll_clip", "cold")
 
     def __init__(self, cfg: MPCConfig | None = None, road_half_width_m: float = 5.25, saved: Path | None = None):
         self.cfg = cfg = cfg or MPCConfig()
@@ -134,6 +142,11 @@ class _Planner:
             self._build()
         else:
             self._load(Path(saved))
+        self._call = {name: Bound(f) for name, f in self._f.items()}  # the same functions, called fast
+        self._call["solver"] = Bound(self._solver.current)
+        # where each state / control lands in the decision vector w, element by element
+        self._x_at = (np.array(self._ix, dtype=int)[:, None] + np.arange(NX)).reshape(-1)
+        self._u_at = (np.array(self._iu, dtype=int)[:, None] + np.arange(NU)).reshape(-1)
 
     # ------------------------------------------------------------------------------ save / load
 
@@ -142,11 +155,10 @@ class _Planner:
         bounds and block indices as ``problem.json``."""
         root = Path(root)
         root.mkdir(parents=True, exist_ok=True)
-        funcs = dict(zip(self.FUNCTIONS, (self._solver, self._traj, self._cost, self._F, self._F_clip,
-                                          self._roll[False], self._roll[True])))
-        for name, f in funcs.items():
+        for name, f in self._f.items():
             f.save(str(root / f"{name}.casadi"))
         problem = {"variant": self.variant, "horizon": self.N, "plugin": self.plugin, "nw": self._nw,
+                   "solver_options": self._solver.opts,
                    "ix": self._ix, "iu": self._iu, **{k: getattr(self, f"_{k}").tolist()
                                                       for k in ("lbw", "ubw", "lbg", "ubg")}}
         (root / "problem.json").write_text(json.dumps(problem))
@@ -167,8 +179,11 @@ class _Planner:
         if f["solver"].size1_in("x0") != problem["nw"]:
             raise ValueError(f"{root}: the solver takes {f['solver'].size1_in('x0')} variables, problem.json says "
                              f"{problem['nw']}")
-        self._solver, self._traj, self._cost, self._F, self._F_clip = (f[k] for k in self.FUNCTIONS[:5])
-        self._roll = {False: f["roll"], True: f["roll_clip"]}
+        self._f = f
+        # compiled like a built one when the export names its options (older exports: interpreted)
+        opts, mode = problem.get("solver_options"), self._compile_mode()
+        self._solver = Solver(f["solver"].name(), problem["plugin"], f["solver"].oracle(), opts or {},
+                              mode if opts is not None else "off", interpreted=f["solver"])
         self.plugin, self._nw, self._ix, self._iu = problem["plugin"], problem["nw"], problem["ix"], problem["iu"]
         for k in ("lbw", "ubw", "lbg", "ubg"):
             setattr(self, f"_{k}", np.array(problem[k], dtype=float))
@@ -249,29 +264,52 @@ class _Planner:
         self._lbg, self._ubg = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
         wv, pv, gv = ca.vertcat(*w), ca.vertcat(*params), ca.vertcat(*g)
         self._nw = int(wv.numel())
-        nlp = {"x": wv, "p": pv, "f": cost / p_scale, "g": gv}
         if pre.backend == "fatrop" and multiple:
             plugin = "fatrop"
             opts = {"print_time": False, "structure_detection": "auto", "expand": True,
                     "equality": [bool(lo == hi) for lo, hi in zip(lbg, ubg)],
-                    "fatrop.print_level": 0, "fatrop.tol": pre.tol, "fatrop.max_iter": pre.max_iter}
+                    "fatrop.print_level": 0, "fatrop.tol": pre.tol, "fatrop.max_iter": pre.max_iter,
+                    "fatrop.mu_init": pre.mu_init}
         else:
             plugin = "ipopt"
             opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": pre.tol,
-                    "ipopt.max_iter": pre.max_iter}
+                    "ipopt.max_iter": pre.max_iter, "ipopt.mu_init": pre.mu_init}
             if cfg.max_wall_time_s > 0:
                 opts["ipopt.max_wall_time"] = cfg.max_wall_time_s
             opts.update(_parse_options(cfg.ipopt_extra))
         self.plugin = plugin
-        self._solver = ca.nlpsol(f"mpc_{self.variant}", plugin, nlp, opts)
-        self._traj = ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T])
-        self._cost = ca.Function("cost", [wv, pv], [cost])
-        self._F = F
         x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
         xn = F(x, u)  # the model step with the speed kept in its bounds, so a roll-out is feasible
-        self._F_clip = ca.Function("F_clip", [x, u], [ca.vertcat(xn[:3], ca.fmin(ca.fmax(xn[3], e.v_min_mps),
-                                                                                 self.v_max_mps))])
-        self._roll = {False: F.mapaccum("roll", N), True: self._F_clip.mapaccum("roll_clip", N)}
+        F_clip = ca.Function("F_clip", [x, u], [ca.vertcat(xn[:3], ca.fmin(ca.fmax(xn[3], e.v_min_mps),
+                                                                            self.v_max_mps))])
+        oracle = ca.Function("nlp", [wv, pv], [cost / p_scale, gv], ["x", "p"], ["f", "g"])
+        self._solver = Solver(f"mpc_{self.variant}", plugin, oracle, opts, self._compile_mode())
+        self._f = {"solver": self._solver.interpreted,
+                   "traj": ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T]),
+                   "cost": ca.Function("cost", [wv, pv], [cost]), "F": F, "F_clip": F_clip,
+                   "roll": F.mapaccum("roll", N), "roll_clip": F_clip.mapaccum("roll_clip", N),
+                   "cold": self._cold_law(F_clip)}
+
+    def _cold_law(self, F_clip: ca.Function) -> ca.Function:
+        """cold(x0, target) -> (N, 2) controls of a start that needs no previous plan, one SX graph.
+
+        Ours: track ``target`` (the weight-blended goal and reference state) with a proportional speed
+        and heading law, so the start already reflects z. Hard/Soft-MPC: brake to a stop steering
+        slightly left, which keeps clear of what lies ahead and breaks the symmetry of an obstacle
+        dead ahead.
+        """
+        e, N = self.cfg.ego, self.N
+        x0, target = ca.SX.sym("x0", NX), ca.SX.sym("target", NX)
+        if self.variant != "reference":
+            return ca.Function("cold", [x0, target], [ca.repmat(ca.DM([[e.a_min_mps2 / 2, 0.02]]), N, 1)])
+        x = ca.SX.sym("x", NX)
+        a = ca.fmin(ca.fmax(target[3] - x[3], e.a_min_mps2), e.a_max_mps2)  # 1/s gain on the speed error
+        heading = ca.atan2(target[1] - x[1], 1.5 * ca.fmax(x[3], 1.0))  # aim 1.5 s ahead at the target y
+        delta = ca.fmin(ca.fmax(0.5 * (heading - x[2]), -e.delta_max_rad), e.delta_max_rad)
+        u = ca.vertcat(a, delta)
+        law = ca.Function("law", [x, target], [F_clip(x, u), u]).mapaccum("laws", N)
+        _, U = law(x0, ca.repmat(target, 1, N))
+        return ca.Function("cold", [x0, target], [U.T])
 
     def _safety(self, xk, k: int, p_obs, sk, y_max: float):
         """Rows of g for stage k: obstacle clearance (hard: >= 0; soft: + slack >= 0) and soft road bounds."""
@@ -302,9 +340,17 @@ class _Planner:
 
     # ------------------------------------------------------------------------------ solve
 
+    def _compile_mode(self) -> str:
+        """``mpc.compile`` for the fast preset's fatrop problem; every other preset is interpreted."""
+        return self.cfg.compile if self.pre.backend == "fatrop" and self.pre.shooting == "multiple" else "off"
+
     def reset(self) -> None:
-        """Forget the warm start (call at the start of an episode)."""
+        """Forget the warm start (call at the start of an episode); swap in the compiled solver once it is
+        cached (it computes the same bits)."""
         self._warm_u = None
+        self._solver.refresh()
+        if self._call["solver"].f is not self._solver.current:
+            self._call["solver"] = Bound(self._solver.current)
 
     def _check(self, name: str, arr, n: int) -> np.ndarray:
         a = np.asarray(arr, dtype=float).reshape(-1)
@@ -334,40 +380,20 @@ class _Planner:
         return out
 
     def _cold_controls(self, x0r: np.ndarray, x_goal: np.ndarray, ref: np.ndarray, qr: np.ndarray) -> np.ndarray:
-        """(N, 2) controls of a start that needs no previous plan.
-
-        Ours: track the weight-blended target of the goal and reference terms (a proportional speed
-        and heading law), so the start already reflects z. Hard/Soft-MPC: brake to a stop steering
-        slightly left, which keeps clear of what lies ahead and breaks the symmetry of an obstacle
-        dead ahead.
-        """
-        e, U = self.cfg.ego, np.zeros((self.N, NU))
-        if self.variant != "reference":
-            U[:, 0], U[:, 1] = e.a_min_mps2 / 2, 0.02
-            return U
+        """(N, 2) controls of the cold start (:meth:`_cold_law`) towards the blend of goal and reference."""
         qx = np.asarray(self.cfg.q_x, dtype=float)
-        target = (qx * x_goal + qr * ref) / np.maximum(qx + qr, 1e-9)
-        x = x0r.copy()
-        for k in range(self.N):
-            a = min(max(target[3] - x[3], e.a_min_mps2), e.a_max_mps2)  # 1/s gain on the speed error
-            heading = math.atan2(target[1] - x[1], 1.5 * max(x[3], 1.0))  # aim 1.5 s ahead at the target y
-            delta = min(max(0.5 * (heading - x[2]), -e.delta_max_rad), e.delta_max_rad)
-            U[k] = a, delta
-            x = self.model_step(x, U[k])
-        return U
+        return self._call["cold"](x0r, (qx * x_goal + qr * ref) / np.maximum(qx + qr, 1e-9))[0]
 
     def model_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """One model step, speed kept inside its bounds (so a roll-out is feasible)."""
-        return np.array(self._F_clip(x, u)).reshape(-1)
+        return self._call["F_clip"](x, u)[0]
 
     def _guess(self, x0r: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Decision vector of the roll-out of controls U from x0r (slacks zero)."""
         w0 = np.zeros(self._nw)
-        X = self._rollout(x0r, U, clip_speed=True)
-        for k, i in enumerate(self._iu):
-            w0[i:i + NU] = U[k]
-        for k, i in enumerate(self._ix):
-            w0[i:i + NX] = X[k]
+        w0[self._u_at] = U.reshape(-1)
+        if self._ix:
+            w0[self._x_at] = self._rollout(x0r, U, clip_speed=True).reshape(-1)
         return w0
 
     def _starts(self, x0r, p, x_goal_r, ref, qr) -> list[tuple[float, np.ndarray]]:
@@ -377,7 +403,7 @@ class _Planner:
         guesses = [self._guess(x0r, self._cold_controls(x0r, x_goal_r, ref, qr))]
         if self._warm_u is not None and self.pre.warm_start:
             guesses.insert(0, self._guess(x0r, np.vstack([self._warm_u[1:], self._warm_u[-1:]])))
-        starts = [(float(self._cost(w0, p)), w0) for w0 in guesses]
+        starts = [(self._call["cost"](w0, p)[0], w0) for w0 in guesses]
         return sorted(starts, key=lambda s: s[0]) if self.variant == "reference" else starts
 
     def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False) -> MPCSolution:
@@ -401,6 +427,7 @@ class _Planner:
             lbw[self._ix[0]:self._ix[0] + NX] = x0r
             ubw[self._ix[0]:self._ix[0] + NX] = x0r
         starts = self._starts(x0r, p, x_goal - shift, ref, qr)
+        solver = self._call["solver"]
         iterations, dt, status, n = 0, 0.0, "", 0
         best: tuple[float, np.ndarray] | None = None  # (cost, w) of the best converged start
         for cost0, w0 in starts:
@@ -410,13 +437,12 @@ class _Planner:
             if self.pre.scaled:
                 p[-1] = max(1.0, cost0) / _SCALED_START_COST
             t0 = time.perf_counter()
-            res = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
+            w = solver(w0, p, lbw, ubw, self._lbg, self._ubg, 0.0, 0.0)[0]
             dt += time.perf_counter() - t0
-            stats = self._solver.stats()
+            stats = solver.stats()
             iterations += int(stats.get("iter_count", 0))
-            w = np.array(res["x"]).reshape(-1)
             if converged(stats) and bool(np.all(np.isfinite(w))):
-                cost = float(self._cost(w, p))
+                cost = self._call["cost"](w, p)[0]
                 if best is None or cost < best[0]:
                     best = (cost, w)
             elif best is None:
@@ -424,7 +450,7 @@ class _Planner:
         ok = best is not None
         if ok:
             cost, w = best
-            X, U = (np.array(a) for a in self._traj(w, p))
+            X, U = self._call["traj"](w, p)
             X = X + shift
         else:
             cost, X, U = np.nan, np.full((self.N + 1, NX), np.nan), np.full((self.N, NU), np.nan)
@@ -439,7 +465,7 @@ class _Planner:
     def _rollout(self, x0: np.ndarray, U: np.ndarray, clip_speed: bool = False) -> np.ndarray:
         """(N+1, 4) states of the control sequence U from x0 under the MPC's own model."""
         x0 = np.asarray(x0, dtype=float).reshape(-1)
-        return np.vstack([x0, np.array(self._roll[clip_speed](x0, np.asarray(U, dtype=float).T)).T])
+        return np.vstack([x0, self._call["roll_clip" if clip_speed else "roll"](x0, np.asarray(U, dtype=float).T)[0].T])
 
     def objective(self, x0, u_prev, x_goal, U: np.ndarray, x_ref=None, q_ref=None) -> float:
         """The objective (mpc_re) of a control sequence U (N, 2) rolled out from x0 (no safety terms)."""

@@ -223,6 +223,8 @@ class Collector:
         self._stats: list[dict] = []
         self._sent: Exception | None = None  # a failure of the last send(), raised by receive()
         self._terminal = set(cfg.sac.terminal_reasons.split(","))
+        #: every received step, all envs together: its count, MPC solve time and env.step() time [s]
+        self.totals = {"steps": 0, "solve_s": 0.0, "env_step_s": 0.0}
 
     @property
     def obs(self) -> np.ndarray:
@@ -288,6 +290,10 @@ class Collector:
         terminal = np.zeros(self.workers, dtype=bool)
         rows = []
         mlog = info.get("mpc_log", {})  # vector infos are dicts of per-env arrays
+        self.totals["steps"] += self.workers
+        self.totals["env_step_s"] += float(np.sum(info["step_time_s"]))
+        if "solve_time_s" in mlog:
+            self.totals["solve_s"] += float(np.nansum(mlog["solve_time_s"]))
         for i in range(self.workers):
             st = self._stats[i]
             _account(st, float(r[i]), mlog, i)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -161,6 +162,7 @@ class RingRoadEnv(gym.Env):
         """Apply (a, delta), advance ego and SUMO one step, return (obs, reward, terminated, truncated, info)."""
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
+        t0 = time.perf_counter()
         try:
             act = np.asarray(action, dtype=float).reshape(-1)
         except (TypeError, ValueError):
@@ -203,6 +205,7 @@ class RingRoadEnv(gym.Env):
         terminated = reason in ("success", "collision", "off_road", "ego_lost")
         truncated = reason == "timeout"
         self._done = terminated or truncated
+        info["step_time_s"] = time.perf_counter() - t0  # this step's own wall time (SUMO, lidar, reward) [s]
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     # ------------------------------------------------------------------------------ sensing

@@ -1,0 +1,203 @@
+"""CasADi functions called through bound numpy buffers, and solvers compiled to C with a cache.
+
+``Function.__call__`` converts every argument to a DM and back: 25-60 us a call here, more than the
+arithmetic of a model step or a 50-step roll-out. :class:`Bound` binds preallocated numpy arrays to a
+``FunctionBuffer`` once (CasADi >= 3.6) and evaluates in ~0.3 us, with the same arithmetic and so the
+same bits. :class:`Solver` compiles an nlpsol's functions with CasADi's shell JIT, caches the build
+outside the repository and falls back to the interpreter (same results) when it cannot. Imports numpy
+and casadi only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+
+class Bound:
+    """``f`` with its inputs and outputs bound to numpy arrays; every input and output must be dense.
+
+    ``bound(a, b, ...)`` copies each argument (any shape holding the input's entries in CasADi's
+    column-major order, e.g. the (r, c) matrix itself, or a scalar) into its buffer, evaluates, and
+    returns the outputs as new arrays of CasADi's shapes ((r, c); a column (r, 1) as a vector (r,), a
+    scalar as a float).
+    """
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        for kind, n, nnz, numel in (("input", f.n_in(), f.nnz_in, f.numel_in), ("output", f.n_out(), f.nnz_out,
+                                                                                f.numel_out)):
+            sparse = [i for i in range(n) if nnz(i) != numel(i)]
+            if sparse:
+                raise ValueError(f"{f.name()}: {kind}s {sparse} are sparse; Bound takes dense functions only")
+        self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self._out = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self._shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        self._buffer, self._eval = f.buffer()
+        for i, a in enumerate(self._in):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._out):
+            self._buffer.set_res(i, memoryview(a))
+
+    def __call__(self, *args) -> tuple[np.ndarray, ...]:
+        if len(args) != len(self._in):
+            raise TypeError(f"{self.f.name()} takes {len(self._in)} inputs, got {len(args)}")
+        for buf, value in zip(self._in, args):
+            buf[:] = np.reshape(np.asarray(value, dtype=float), -1, order="F")
+        self._eval()
+        return tuple(float(a[0]) if s == (1, 1) else np.reshape(a, s, order="F").copy() if s[1] > 1 else a.copy()
+                     for a, s in zip(self._out, self._shapes))
+
+    def stats(self) -> dict:
+        """The evaluation's statistics (a solver's ``return_status``, ``success``, ``iter_count``, ...)."""
+        return self._buffer.stats()
+
+
+# ---------------------------------------------------------------------------------- compiled solvers
+
+#: Set to 1 to keep every solver interpreted whatever ``mpc.compile`` says (as NUMBA_DISABLE_JIT does for
+#: numba): for test suites, and machines where a compile's CPU time matters more than solve time.
+DISABLE_ENV = "LATENT_MPC_DISABLE_COMPILE"
+#: Where compiled solvers are cached (default ``$XDG_CACHE_HOME/latent-mpc/casadi``, or ~/.cache/...).
+CACHE_ENV = "LATENT_MPC_CACHE_DIR"
+#: -O1 without -march or -ffast-math: gcc keeps the interpreter's operation order, so the compiled
+#: solver computes the same bits (tested); -O2 compiles longer for no measured gain.
+FLAGS = ("-O1",)
+_STALE_LOCK_S = 3600.0  # a compile lock older than this is taken to be a dead compile's
+_warned: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def cache_dir() -> Path:
+    """The compiled-solver cache: ``$LATENT_MPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/latent-mpc/casadi``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "latent-mpc" / "casadi"
+
+
+def compiler() -> str | None:
+    """The C compiler CasADi's shell JIT would call (``cc``/``gcc`` on PATH), or None."""
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+class Solver:
+    """An nlpsol built from its SX oracle: interpreted at once, and compiled to C when ``mode`` asks.
+
+    ``mode``: ``"off"`` (interpreted only), ``"wait"`` (compile now unless cached: the first build of a
+    problem takes a C compile of 2-150 s, the next load ~20 ms), ``"background"`` (start the compile in
+    a detached process and keep solving interpreted; :meth:`refresh` swaps the compiled solver in once its
+    cache file exists). The cache key is the sha256 of the serialized oracle, plugin, options, CasADi
+    version, compiler and flags. No compiler, a failed compile or a corrupt cache file: a warning once,
+    and the interpreted solver (same results) solves on.
+    """
+
+    def __init__(self, name: str, plugin: str, oracle: ca.Function, opts: dict, mode: str = "background",
+                 interpreted: ca.Function | None = None):
+        if mode not in ("off", "wait", "background"):
+            raise ValueError(f"compile mode must be 'off', 'wait' or 'background', got {mode!r}")
+        self.name, self.plugin, self.oracle, self.opts = name, plugin, oracle, dict(opts)
+        self.interpreted = interpreted if interpreted is not None else ca.nlpsol(name, plugin, oracle, self.opts)
+        self.compiled: ca.Function | None = None
+        self.mode = "off" if os.environ.get(DISABLE_ENV) == "1" else mode
+        cc = compiler() if self.mode != "off" else None
+        if self.mode != "off" and cc is None:
+            _warn_once("no C compiler (gcc/cc) on PATH: MPC solvers stay interpreted (same results, slower)")
+            self.mode = "off"
+        if self.mode == "off":
+            return
+        self.path = cache_dir() / f"{self.key(cc)}.casadi"
+        if not self.refresh():
+            self._compile(wait=self.mode == "wait")
+            self.refresh()
+
+    @property
+    def current(self) -> ca.Function:
+        """The compiled solver when there is one, else the interpreted one."""
+        return self.compiled if self.compiled is not None else self.interpreted
+
+    def key(self, cc: str) -> str:
+        """sha256 over everything that defines the compiled solver."""
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
+        parts = [self.oracle.serialize(), self.plugin, json.dumps(self.opts, sort_keys=True), ca.__version__,
+                 cc, *version, *FLAGS]
+        return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+    def refresh(self) -> bool:
+        """Load the compiled solver if its cache file exists now; whether one is in use."""
+        if self.compiled is not None or self.mode == "off" or not self.path.exists():
+            return self.compiled is not None
+        try:
+            f = ca.Function.load(str(self.path))
+            if f.size1_in(0) != self.interpreted.size1_in(0) or f.size1_in(1) != self.interpreted.size1_in(1):
+                raise ValueError("its sizes are another problem's")
+        except Exception as exc:  # a truncated or foreign file: drop it, solve interpreted
+            _warn_once(f"compiled solver {self.path} unusable ({exc}); removed, solving interpreted")
+            self.path.unlink(missing_ok=True)
+            self.mode = "off"
+            return False
+        self.compiled = f
+        return True
+
+    def _compile(self, wait: bool) -> None:
+        """Compile into the cache in a child process (one per key: a lock file keeps the others out)."""
+        root = self.path.parent
+        root.mkdir(parents=True, exist_ok=True)
+        lock = self.path.with_suffix(".lock")
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            os.close(fd)
+        except FileExistsError:
+            if time.time() - lock.stat().st_mtime < _STALE_LOCK_S:
+                if wait:
+                    while lock.exists() and not self.path.exists():
+                        time.sleep(0.5)
+                return
+            lock.touch()  # a dead compile's lock: take it over
+        job = self.path.with_suffix(".job.json")
+        self.oracle.save(str(self.path.with_suffix(".oracle")))
+        job.write_text(json.dumps({"name": self.name, "plugin": self.plugin, "opts": self.opts,
+                                   "oracle": str(self.path.with_suffix(".oracle")), "out": str(self.path),
+                                   "lock": str(lock)}))
+        log = open(self.path.with_suffix(".log"), "w")
+        code = f"from latent_mpc.control.functions import compile_job; compile_job({str(job)!r})"
+        proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        log.close()
+        if wait and proc.wait() != 0:
+            _warn_once(f"compiling {self.name} failed (see {self.path.with_suffix('.log')}): solving interpreted")
+
+
+def compile_job(job_file: str) -> None:
+    """The child of :meth:`Solver._compile`: build the jitted solver (in a scratch directory, where CasADi's
+    shell compiler leaves its files) and write it to the cache atomically."""
+    job = json.loads(Path(job_file).read_text())
+    scratch = tempfile.TemporaryDirectory(prefix="latent-mpc-jit-")
+    os.chdir(scratch.name)
+    try:
+        opts = dict(job["opts"], jit=True, compiler="shell", jit_serialize="embed",
+                    jit_options={"flags": list(FLAGS), "verbose": False})
+        solver = ca.nlpsol(job["name"], job["plugin"], ca.Function.load(job["oracle"]), opts)
+        tmp = job["out"] + f".{os.getpid()}.tmp"
+        solver.save(tmp)
+        os.replace(tmp, job["out"])
+        del solver  # its destructor removes CasADi's files before the scratch directory goes
+    finally:
+        for f in (job["lock"], job["oracle"], job_file):
+            Path(f).unlink(missing_ok=True)
+        scratch.cleanup()
