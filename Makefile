@@ -9,7 +9,7 @@ TRIALS ?= 100
 WORKERS ?= 2
 ARGS   ?=
 
-.PHONY: setup test demo compare train study nets benchmark notebooks noise transfer clean soak examples
+.PHONY: setup test demo compare compare-dev train study nets benchmark notebooks noise transfer clean soak examples
 
 setup: $(STAMP)
 
@@ -54,8 +54,13 @@ study: setup
 		--seeds $(subst $(space),$(comma),$(strip $(SEEDS))) --traffic $(TRAFFIC) --train.workers $(WORKERS) \
 		--workers $(WORKERS) --trials $(TRIALS) --seed 1000 --out $(STUDY) $(ARGS)
 
-# Table I: all four methods on the same $(TRIALS) seeded trials of simplified traffic, shipped policies.
+# Table I, the headline: all four methods on the release's test block (100 trial seeds never used in development,
+# latent_mpc.config.TEST_BLOCK) of simplified traffic, shipped policies; refused from a dirty tree.
 compare: setup
+	$(BIN)/python -m latent_mpc compare --trials $(TRIALS) --split test --traffic simplified --workers $(WORKERS) $(ARGS)
+
+# The development table: the same on trials 1000+ (the seeds every setting was developed on).
+compare-dev: setup
 	$(BIN)/python -m latent_mpc compare --trials $(TRIALS) --seed 1000 --traffic simplified --workers $(WORKERS) $(ARGS)
 
 noise: setup

@@ -19,7 +19,7 @@ from latent_mpc.config import SOLVERS, TRAFFIC_MODES, TRAINABLE, Config, ConfigE
 
 #: Shortcut options and the config field each one sets: ``--traffic full`` is ``--traffic.mode full``.
 SHORTCUTS = {"traffic": "env.traffic.mode", "method": "train.method", "solver": "mpc.solver", "trials": "eval.trials",
-             "seed": "eval.seed", "workers": "eval.workers", "backend": "eval.backend",
+             "seed": "eval.seed", "split": "eval.split", "workers": "eval.workers", "backend": "eval.backend",
              "ray_address": "eval.ray_address"}
 
 
@@ -152,6 +152,8 @@ def _cmd_export(ns: argparse.Namespace) -> None:
 def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
+    p.add_argument("--split", choices=("dev", "test"), default=None,
+                   help="shortcut for --eval.split: the development trials from --seed, or the release's test block")
     p.add_argument("--traffic", choices=TRAFFIC_MODES, default=None,
                    help="shortcut for --traffic.mode (default here: simplified, Table I's)")
     p.add_argument("--solver", choices=SOLVERS, default=None,

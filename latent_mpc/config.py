@@ -551,12 +551,34 @@ class TrainConfig:
                "eval_every and checkpoint_every must be >= 1", (self.eval_every, self.checkpoint_every))
 
 
+#: This release's test block: 100 trial seeds drawn once from [10^6, 10^9) by TEST_BLOCK_DRAW, never used
+#: for development, tuning or selection (validation seeds are 100000+, development trials 1000+). The
+#: next release reports on a new draw (docs/reproducibility.md).
+TEST_BLOCK_DRAW = "numpy.random.default_rng(20261221).integers(10**6, 10**9, size=100)  # release 0.2, 2026-12-21"
+TEST_BLOCK = (
+    873193653, 839906907, 477985263, 169223324, 877179296, 774383700, 596683596, 203936717, 670622352, 64853975,
+    79648622, 748351554, 48074769, 810495250, 764536449, 337408410, 907032039, 899969476, 743563025, 197009942,
+    465236263, 554152877, 366797843, 384875443, 332117298, 580172037, 503899470, 898015466, 97222254, 161273061,
+    68352617, 796018870, 879017316, 295662191, 846707250, 143629865, 197866412, 52519714, 468795734, 84962024,
+    531970687, 565166937, 259881085, 350541425, 805665815, 59724385, 844548319, 217518788, 222338673, 282446592,
+    351112138, 660607651, 264759449, 491468294, 432563325, 847138431, 597316359, 647553528, 550204794, 254975591,
+    403701974, 863628483, 414734009, 271483381, 784723856, 6378057, 187621417, 50876954, 604324513, 247558173,
+    231206754, 900081668, 193170491, 570789954, 128114708, 191477001, 339185065, 345316922, 999971440, 374836279,
+    995219698, 3372490, 558956341, 964962495, 143123065, 638197737, 731719006, 217051605, 834233140, 248616069,
+    453684661, 467330477, 380373589, 682407715, 59081236, 857721046, 376709720, 763763031, 229357971, 943757482)
+
+
 @section("eval")
 class EvalConfig:
     """Evaluation and comparison trials."""
 
     trials: int = F(100, "trials per method [-]")
+    split: Literal["dev", "test"] = F("dev", "'dev': trial i uses seed + i (the development table, seeds 1000+); "
+                                             "'test': the first `trials` seeds of the release's test block "
+                                             "(config.TEST_BLOCK; eval.seed unused)")
     seed: int = F(1000, "seed of the first trial (trial i uses seed + i, identical across methods)")
+    allow_dirty: bool = F(False, "let a table on the test block run from a tree with uncommitted changes (refused "
+                                 "otherwise: a headline table comes from one committed revision)")
     workers: int = F(1, "worker processes (one SUMO each) [-]")
     noise_pct: float = F(0.0, "uniform observation noise, percent of each feature's range (Table III) [%]")
     log_steps: bool = F(True, "write per-step Parquet logs (steps, vehicles) next to episodes.csv")
@@ -566,8 +588,16 @@ class EvalConfig:
                              "with eval.workers CPUs")
     retries: int = F(3, "times the jobs of a dead worker are run again before the run stops with their names [-]")
 
+    def trial_seeds(self) -> list[int]:
+        """The seed of each trial, identical across methods."""
+        if self.split == "test":
+            return list(TEST_BLOCK[: self.trials])
+        return list(range(self.seed, self.seed + self.trials))
+
     def __post_init__(self) -> None:
         _check(self.trials >= 1, "eval.trials", "must be >= 1", self.trials)
+        _check(self.split == "dev" or self.trials <= len(TEST_BLOCK), "eval.trials",
+               f"the test block has {len(TEST_BLOCK)} seeds", self.trials)
         _check(1 <= self.workers <= 64, "eval.workers", "must be in [1, 64]", self.workers)
         _check(0.0 <= self.noise_pct <= 100.0, "eval.noise_pct", "must be in [0, 100] %", self.noise_pct)
         _check(self.retries >= 0, "eval.retries", "must be >= 0", self.retries)

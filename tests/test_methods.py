@@ -6,7 +6,7 @@ import pytest
 
 from baselines.vanilla_rl import ControlGuard
 from latent_mpc.cli import main
-from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig
+from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig, TrainConfig
 from latent_mpc.methods.ours import LatentMPCEnv
 
 
@@ -88,6 +88,31 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     first = steps[steps.t == 0].groupby("method")[["X", "Y"]].first()
     assert np.allclose(first.to_numpy(), first.to_numpy()[0])
     assert "| ours |" in (out / "table.md").read_text()
+
+
+def test_the_test_block_is_its_recorded_draw_and_its_tables_need_a_committed_tree(policies, tmp_path, monkeypatch,
+                                                                                  capsys):
+    """--split test: trials use the release's test block (the draw its constant records, outside the
+    development and validation seeds); from a dirty tree the table is refused unless --eval.allow-dirty."""
+    from latent_mpc import config
+    from latent_mpc.config import ConfigError, EvalConfig
+    from latent_mpc.harness import compare
+
+    draw = np.random.default_rng(20261221).integers(10**6, 10**9, size=100)  # config.TEST_BLOCK_DRAW
+    assert "default_rng(20261221).integers(10**6, 10**9, size=100)" in config.TEST_BLOCK_DRAW
+    assert list(config.TEST_BLOCK) == draw.tolist() and len(set(config.TEST_BLOCK)) == 100
+    assert min(config.TEST_BLOCK) >= 10**6 > TrainConfig().eval_seed + 10**5  # beyond validation seeds
+    with pytest.raises(ConfigError, match="test block has 100"):
+        EvalConfig(split="test", trials=101)
+    args = ["compare", "--episode.max-steps", "20", "--trials", "2", "--split", "test", "--methods", "vanilla-rl",
+            "--policy-vanilla", str(policies[1])]
+    monkeypatch.setattr(compare, "git_revision", lambda: "0123abc-dirty")
+    assert main([*args, "--out", str(tmp_path / "refused")]) != 0
+    assert "uncommitted changes" in capsys.readouterr().err and not (tmp_path / "refused").exists()
+    assert main([*args, "--eval.allow-dirty", "true", "--out", str(tmp_path / "cmp")]) == 0
+    ep = pd.read_csv(tmp_path / "cmp" / "episodes.csv")
+    assert ep.seed.tolist() == list(config.TEST_BLOCK[:2])
+    assert pd.read_csv(tmp_path / "cmp" / "table.csv").seeds.tolist() == ["test block 2 of 100"]
 
 
 def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch, caplog):

@@ -1,7 +1,8 @@
 """``compare``, ``noise`` and ``transfer``: evaluate methods on identical seeded trials; write the tables.
 
-Every method gets fresh controllers and the same trial seeds (trial i uses seed + i, so each trial
-starts identically for every method). Trials run in jobs of CHUNK on ``eval.backend`` (this process
+Every method gets fresh controllers and the same trial seeds (``eval.split``: ``dev`` trial i uses seed
++ i, ``test`` the release's test block ``config.TEST_BLOCK``), so each trial starts identically for every
+method; a table on the test block is refused from a dirty tree. Trials run in jobs of CHUNK on ``eval.backend`` (this process
 or local worker processes, or a Ray cluster; see ``dispatch``); a worker that dies has only its
 unfinished trials run again, and ``compare --resume`` continues an interrupted comparison.
 """
@@ -18,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from latent_mpc.atomic import replacing, sha256_file, write_text
-from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
+from latent_mpc.config import METHODS, TEST_BLOCK, TRAINABLE, Config, ConfigError, EvalConfig, replace_path
 from latent_mpc import faults
 from latent_mpc.harness.deployed import DeployedController, export_config, export_record, is_export
 from latent_mpc.harness.dispatch import Job, JobStore, run_jobs
@@ -27,7 +28,7 @@ from latent_mpc.harness.logs import EpisodeLogger
 from latent_mpc.learning.policy import load_policy, policy_config, policy_interface
 from latent_mpc.methods.registry import USES_ORACLE, ObservationNoise, controller, method_env
 from latent_mpc.harness.progress import Progress
-from latent_mpc.harness.rundir import REPO, new_run_dir, stored_config, write_run_info
+from latent_mpc.harness.rundir import REPO, git_revision, new_run_dir, stored_config, write_run_info
 from latent_mpc.harness.stats import wilson
 
 log = logging.getLogger(__name__)
@@ -100,6 +101,14 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
     return rows, steps, veh
 
 
+def headline_check(cfg: Config) -> None:
+    """A table on the test block comes from one committed revision: refused from a dirty tree unless
+    ``eval.allow_dirty``."""
+    if cfg.eval.split == "test" and not cfg.eval.allow_dirty and git_revision().endswith("-dirty"):
+        raise ConfigError(f"eval.split: a test-block table runs from a committed tree, and {git_revision()} has "
+                          "uncommitted changes; commit them (or give --eval.allow-dirty, recorded in run.json)")
+
+
 def _policy_files(methods: list[str], policies: dict[str, str | None]) -> dict[str, str]:
     """The policy file each learned method of ``methods`` uses: the given one, else the shipped one."""
     return {m: str(policies.get(m) or default_policy(m)) for m in methods if m in TRAINABLE}
@@ -122,9 +131,9 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
     backend writes the same tables; with ``store``, finished jobs are kept for a resume.
     """
     ev = cfg.eval
-    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfg, m, policies.get(m), list(range(ev.seed + i, ev.seed +
-                min(i + CHUNK, ev.trials))), i, ev.log_steps), size=min(CHUNK, ev.trials - i))
-            for m in methods for i in range(0, ev.trials, CHUNK)]
+    seeds = ev.trial_seeds()
+    jobs = [Job(f"{m}-{i:05d}", run_trials, (cfg, m, policies.get(m), seeds[i:i + CHUNK], i, ev.log_steps),
+                size=len(seeds[i:i + CHUNK])) for m in methods for i in range(0, ev.trials, CHUNK)]
     progress = Progress(len(methods) * ev.trials, label)
 
     def done(job: Job, result) -> None:
@@ -144,7 +153,7 @@ def evaluate_methods(cfg: Config, methods: list[str], policies: dict[str, str | 
     return rows, steps, veh
 
 
-def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
+def summarize(rows: list[dict], ev: EvalConfig) -> pd.DataFrame:
     """Table I: one row per method with rates (95 % Wilson intervals), speed and MPC solve times."""
     out = []
     df = pd.DataFrame(rows)
@@ -164,7 +173,8 @@ def summarize(rows: list[dict], seed: int) -> pd.DataFrame:
                    solve_time_p95_s=float(np.percentile(times, 95)) if has else np.nan,
                    solves=len(times), fallback_steps=int(g["fallbacks"].sum()),
                    **rates(len(times), int(g["converged"].sum()), int(g["steps"].sum()), int(g["fallbacks"].sum())),
-                   seeds=f"{seed}..{seed + n - 1}")
+                   split=ev.split, seeds=f"{ev.seed}..{ev.seed + n - 1}" if ev.split == "dev" else
+                   f"test block {n} of {len(TEST_BLOCK)}")
         out.append(row)
     return pd.DataFrame(out)
 
@@ -224,11 +234,12 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
         for m in methods:
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
+        headline_check(cfg)
         run = new_run_dir("compare", cfg.eval.seed, out)
         policies = _policy_files(methods, policies)
         write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, **_policy_record(policies)})
     rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
-    table = summarize(rows, cfg.eval.seed)
+    table = summarize(rows, cfg.eval)
     _write(run, rows, steps, veh, table, {})
     write_text(run / "table.md", format_table(table) + "\n")
     shutil.rmtree(run / "jobs")  # everything is in the tables now
@@ -238,6 +249,7 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
 def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dict[str, object]]],
            methods: list[str], policies: dict, out, extra: dict) -> tuple[Path, pd.DataFrame, list[dict]]:
     """Evaluate ``methods`` once per variant (a label and config overrides); one table row per pair."""
+    headline_check(cfg)
     run = new_run_dir(kind, cfg.eval.seed, out)
     used = _policy_files(methods, policies)
     write_run_info(run, cfg, cfg.eval.seed, {"kind": kind, "methods": methods, **_policy_record(used), **extra})
@@ -250,7 +262,7 @@ def _study(cfg: Config, kind: str, column: str, variants: list[tuple[object, dic
         for r in rows:
             r[column] = label
         all_rows += rows
-        t = summarize(rows, cfg.eval.seed)
+        t = summarize(rows, cfg.eval)
         t.insert(1, column, label)
         tables.append(t)
     return run, pd.concat(tables, ignore_index=True), all_rows
