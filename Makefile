@@ -9,7 +9,7 @@ TRIALS ?= 100
 WORKERS ?= 2
 ARGS   ?=
 
-.PHONY: setup test demo compare compare-dev train study nets benchmark notebooks noise transfer clean soak examples
+.PHONY: setup test test-fast tables docs demo compare compare-dev train study nets benchmark notebooks noise transfer clean soak examples
 
 setup: $(STAMP)
 
@@ -20,6 +20,18 @@ $(STAMP): pyproject.toml requirements.lock
 
 test: setup
 	$(BIN)/python -m pytest -q -ra
+
+# The suite without its slowest files (kills, Ray, soak, training runs, notebooks): for iteration, not CI.
+test-fast: setup
+	$(BIN)/python -m pytest -q -ra --ignore=tests/test_kills.py --ignore=tests/test_backends.py \
+		--ignore=tests/test_soak.py --ignore=tests/test_notebooks.py --ignore=tests/test_parallel.py \
+		--ignore=tests/test_learning.py --ignore=tests/test_deploy.py
+
+# The README's and docs' result tables and analysis/results/MANIFEST.csv from the committed results; the CLI page.
+tables: setup
+	$(BIN)/python -m analysis.tables
+docs: setup
+	$(BIN)/python -m analysis.cli_doc
 
 # Rebuild the committed ring nets in sumo_nets/ from their node/edge XML (netconvert from the wheel).
 nets: setup

@@ -270,6 +270,22 @@ def episodes(run: Path) -> pd.DataFrame:
     return pd.read_csv(Path(run) / "episodes.csv")
 
 
+def outcome_changes(before: Path, after: Path) -> pd.DataFrame:
+    """Per method, how the trials two comparison runs share (same method and seed) ended in each: same
+    outcome, success only before, success only after (``reason`` decides), and each run's success %."""
+    a, b = episodes(before), episodes(after)
+    both = a.merge(b, on=["method", "seed"], suffixes=("_before", "_after"))
+    rows = []
+    for method, g in both.groupby("method", sort=False):
+        rows.append({"method": method, "trials": len(g),
+                     "same_outcome": int((g.reason_before == g.reason_after).sum()),
+                     "success_only_before": int((g.success_before & ~g.success_after).sum()),
+                     "success_only_after": int((~g.success_before & g.success_after).sum()),
+                     "success_before_pct": 100 * g.success_before.mean(),
+                     "success_after_pct": 100 * g.success_after.mean()})
+    return pd.DataFrame(rows)
+
+
 def steps(run: Path, columns: list[str] | None = None) -> pd.DataFrame:
     """Per-step log (steps.parquet) of a rollout or compare run."""
     return pd.read_parquet(Path(run) / "steps.parquet", columns=columns)

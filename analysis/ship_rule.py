@@ -1,4 +1,4 @@
-"""The ship rule of the adopted recipe (README, Training): of a study's selected and final policies, those whose
+"""The ship rule of the adopted recipe (docs/training.md): of a study's selected and final policies, those whose
 lateral reference varies (y_ref std >= 1 m) and leads more than half of the lane changes (no other crossing
 within 2 s) over their own validation episodes are eligible; the eligible one with the highest validation in
 its run's evals.csv is shipped. Reads no Table I number.

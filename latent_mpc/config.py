@@ -254,7 +254,7 @@ class RewardConfig:
     """Reward of Table IV; each term is reported separately in ``info['reward_terms']``."""
 
     collision: float = F(-100.0, "r_coll, once on collision (the paper's -100; the training preset of ours: -300, "
-                                  "three times the paper's, README: Training; its validations pay it too) [-]")
+                                  "three times the paper's, docs/training.md; its validations pay it too) [-]")
     timeout: float = F(-100.0, "r_time, once when the time limit is reached [-]")
     offroad_end: float = F(-100.0, "added to r_road once when the episode ends off the road (off_road or ego_lost); "
                                    "the paper's car could keep driving off-road, ours cannot [-]")
@@ -262,7 +262,7 @@ class RewardConfig:
     road_weight: float = F(1.0, "r_road = -weight * |y - y_bound| while the footprint is off the road [1/m]")
     speed_bonus: bool = F(True, "r_speed: add the episode's mean speed on reaching the goal")
     headway_weight: float = F(0.0, "r_head = -weight * (fraction of the headway envelopes a participant reaches "
-                                   "into) each step; 0 = none, as the paper (see README: Training) [-]")
+                                   "into) each step; 0 = none, as the paper (see docs/training.md) [-]")
     headway_s: float = F(1.0, "r_head: the envelope reaches speed x this ahead of the ego's body [s]")
     headway_margin_m: float = F(0.3, "r_head: the envelope's clearance around the ego's body on every side [m]")
 
@@ -445,17 +445,17 @@ class SACConfig:
     critics: int = F(2, "Q networks; the critics' target and the actor's loss take their minimum (paper: 2, the twin "
                         "critics; more makes a more pessimistic ensemble, as in Maxmin Q-learning) [-]")
     lr: float = F(3e-4, "Adam learning rate of actor, critics and temperature (the paper's; ours' training preset: "
-                        "1e-4, README: Training) [-]")
+                        "1e-4, docs/training.md) [-]")
     lr_final: float = F(1.0, "fraction of sac.lr that the learning rate of actor, critics and temperature reaches "
                              "at the run's last gradient step, linearly from its first (over the gradient steps "
                              "train.total_steps owes; a resume with a new budget re-spans it); 1 = constant, the "
-                             "paper's; ours' training preset: 0 (README: Training) [-]")
+                             "paper's; ours' training preset: 0 (docs/training.md) [-]")
     gamma: float = F(0.99, "discount factor [-]")
     tau: float = F(0.005, "target-network smoothing coefficient [-]")
     alpha_init: float = F(0.012, "initial entropy temperature, tuned automatically (the authors' 0.12 times "
                                  "reward_scale, so entropy and reward keep the authors' proportion) [-]")
     alpha_min: float = F(0.0, "floor of the tuned temperature; 0 = none, the paper's; ours' training preset: "
-                              "alpha_init (its tuning only lowers alpha, so it stays there; README: Training, the "
+                              "alpha_init (its tuning only lowers alpha, so it stays there; docs/training.md, the "
                               "floor's ablations) [-]")
     batch_size: int = F(256, "minibatch size [-]")
     buffer_size: int = F(100_000, "FIFO replay buffer capacity [transitions]")
@@ -463,7 +463,7 @@ class SACConfig:
     update_every: int = F(50, "env steps between update rounds [steps]")
     updates_per_round: int = F(50, "gradient steps per update round (the paper's 50, one per env step; the training "
                                     "presets: one per learner transition, update_every / decision_every: ours 10, "
-                                    "vanilla-rl 50; see README: Training) [-]")
+                                    "vanilla-rl 50; see docs/training.md) [-]")
     decision_every: int = F(1, "env steps each policy action is held (the MPC still replans every step with it); "
                                "one learner transition spans them, bootstrapped with gamma^decision_every; a "
                                "policy file keeps it, so evaluation holds alike. The paper's 1; ours' training "
@@ -485,8 +485,8 @@ class SACConfig:
                               "online actor keeps collecting (Polyak/weight averaging of the policy); 0 = none, the "
                               "paper's [-]")
     terminal_reasons: str = F("collision,off_road,ego_lost,success",
-                              "episode ends that zero the bootstrap (comma list); a time-out bootstraps (see README: "
-                              "Learning; the paper: collision only)")
+                              "episode ends that zero the bootstrap (comma list); a time-out bootstraps (see "
+                              "docs/training.md; the paper: collision only)")
 
     def __post_init__(self) -> None:
         _check(self.hidden >= 1 and self.layers >= 1, "sac.hidden", "need hidden >= 1 and layers >= 1",
@@ -521,7 +521,7 @@ class TrainConfig:
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
     eval_every: int = F(5_000, "steps between evaluations on fixed seeds [steps]")
     eval_episodes: int = F(20, "episodes per periodic evaluation (validation seeds; they select best_policy); the "
-                               "training presets: 50 for ours (README: Training), 20 for vanilla-rl [-]")
+                               "training presets: 50 for ours (docs/training.md), 20 for vanilla-rl [-]")
     eval_seed: int = F(100_000, "first validation seed of the periodic evaluations (never a Table I seed)")
     tiebreak_episodes: int = F(100, "further validation episodes (the seeds after the periodic ones) on which the "
                                     "finalists (validations at the best success rate, above 0, or within "
@@ -643,7 +643,7 @@ DERIVED_FIELDS = ("mpc.dt_s", "mpc.ego")
 
 def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
     """The recipe a training run of ``method`` uses for the fields ``given`` (dotted path -> value) does not
-    set. Ours (README: Training): r_coll -300, lr 1e-4 decayed to 0, its temperature floored at alpha_init,
+    set. Ours (docs/training.md): r_coll -300, lr 1e-4 decayed to 0, its temperature floored at alpha_init,
     a reference held 5 steps, 50 validation episodes; vanilla-rl: the paper's (r_coll -100, constant
     3e-4, no floor, a decision every step, 20 validation episodes). Either way one gradient step per
     learner transition (``update_every / decision_every``)."""

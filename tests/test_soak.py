@@ -5,7 +5,7 @@ import pytest
 from latent_mpc.config import Config, replace_path
 from latent_mpc.harness.soak import growth, soak
 
-#: The 1,000-episode soak (README, benchmarks/soak.py) grew RSS by this much per episode after its
+#: The 1,000-episode soak (docs/benchmarks.md, benchmarks/soak.py) grew RSS by this much per episode after its
 #: warm-up; the short run may grow by at most 3x that rate plus a 15 MB allowance for allocator noise.
 SOAK_MB_PER_EPISODE = 0.0187
 

@@ -112,7 +112,7 @@ class Solver:
         if mode not in ("off", "wait", "background"):
             raise ValueError(f"compile mode must be 'off', 'wait' or 'background', got {mode!r}")
         self.name, self.plugin, self.oracle, self.opts = name, plugin, oracle, dict(opts)
-        self.interpreted = interpreted if interpreted is not None else ca.nlpsol(name, plugin, oracle, self.opts)
+        self._interpreted = interpreted  # built on first use: a cached compiled solver does without it
         self.compiled: ca.Function | None = None
         self.mode = "off" if os.environ.get(DISABLE_ENV) == "1" else mode
         cc = compiler() if self.mode != "off" else None
@@ -125,6 +125,13 @@ class Solver:
         if not self.refresh():
             self._compile(wait=self.mode == "wait")
             self.refresh()
+
+    @property
+    def interpreted(self) -> ca.Function:
+        """The solver on CasADi's interpreter (what an export saves)."""
+        if self._interpreted is None:
+            self._interpreted = ca.nlpsol(self.name, self.plugin, self.oracle, self.opts)
+        return self._interpreted
 
     @property
     def current(self) -> ca.Function:
@@ -144,7 +151,7 @@ class Solver:
             return self.compiled is not None
         try:
             f = ca.Function.load(str(self.path))
-            if f.size1_in(0) != self.interpreted.size1_in(0) or f.size1_in(1) != self.interpreted.size1_in(1):
+            if (f.size1_in(0), f.size1_in(1)) != (self.oracle.size1_in(0), self.oracle.size1_in(1)):
                 raise ValueError("its sizes are another problem's")
         except Exception as exc:  # a truncated or foreign file: drop it, solve interpreted
             _warn_once(f"compiled solver {self.path} unusable ({exc}); removed, solving interpreted")

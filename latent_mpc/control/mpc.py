@@ -65,8 +65,9 @@ class Preset:
     mu_init: float  # initial barrier parameter (IPOPT's and fatrop's default: 0.1)
 
 
-def preset(cfg: MPCConfig) -> Preset:
-    """The solver settings behind ``cfg.solver`` (``cfg.tol``/``cfg.max_iter`` override when > 0)."""
+def preset(cfg: MPCConfig, variant: str = "reference") -> Preset:
+    """The solver settings behind ``cfg.solver`` for one problem variant (``cfg.tol``/``cfg.max_iter``/
+    ``cfg.mu_init`` override when > 0)."""
     def own(tol: float, max_iter: int) -> tuple[float, int]:
         return (cfg.tol or tol), (cfg.max_iter or max_iter)
 
@@ -74,9 +75,10 @@ def preset(cfg: MPCConfig) -> Preset:
         return Preset("single", "euler", 1, "ipopt", False, False, *own(1e-6, 1000), cfg.q_u, cfg.q_du,
                       cfg.mu_init or 0.1)
     if cfg.solver == "fast":
-        # fatrop from a primal warm start at mu_init 1e-3: a third fewer iterations than at 0.1, same optima
-        # (benchmarks/mpc_solvers.py); IPOPT keeps 0.1
-        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" else 0.1)
+        # ours' fatrop from a primal warm start at mu_init 1e-3: a third fewer iterations than at 0.1, the
+        # same optima (benchmarks/mpc_solvers.py). Hard/Soft-MPC keep 0.1: at 1e-3 Hard-MPC converged on
+        # 97.7 % of Table I's steps against 98.95 % (docs/benchmarks.md); IPOPT keeps 0.1
+        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" and variant == "reference" else 0.1)
         return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du,
                       mu)
     return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0),
@@ -131,7 +133,7 @@ class _Planner:
 
     def __init__(self, cfg: MPCConfig | None = None, road_half_width_m: float = 5.25, saved: Path | None = None):
         self.cfg = cfg = cfg or MPCConfig()
-        self.pre = preset(cfg)
+        self.pre = preset(cfg, self.variant)
         self.N = cfg.horizon
         self.half_width_m = road_half_width_m
         self.M = cfg.safety.max_obstacles if self.variant != "reference" else 0
@@ -142,7 +144,8 @@ class _Planner:
             self._build()
         else:
             self._load(Path(saved))
-        self._call = {name: Bound(f) for name, f in self._f.items()}  # the same functions, called fast
+        self._call = {name: Bound(f) for name, f in self._f.items()}  # the same functions, called fast (the
+        # solver's: the compiled one when cached, else the interpreter's)
         self._call["solver"] = Bound(self._solver.current)
         # where each state / control lands in the decision vector w, element by element
         self._x_at = (np.array(self._ix, dtype=int)[:, None] + np.arange(NX)).reshape(-1)
@@ -155,7 +158,7 @@ class _Planner:
         bounds and block indices as ``problem.json``."""
         root = Path(root)
         root.mkdir(parents=True, exist_ok=True)
-        for name, f in self._f.items():
+        for name, f in {"solver": self._solver.interpreted, **self._f}.items():
             f.save(str(root / f"{name}.casadi"))
         problem = {"variant": self.variant, "horizon": self.N, "plugin": self.plugin, "nw": self._nw,
                    "solver_options": self._solver.opts,
@@ -179,7 +182,7 @@ class _Planner:
         if f["solver"].size1_in("x0") != problem["nw"]:
             raise ValueError(f"{root}: the solver takes {f['solver'].size1_in('x0')} variables, problem.json says "
                              f"{problem['nw']}")
-        self._f = f
+        self._f = {k: v for k, v in f.items() if k != "solver"}
         # compiled like a built one when the export names its options (older exports: interpreted)
         opts, mode = problem.get("solver_options"), self._compile_mode()
         self._solver = Solver(f["solver"].name(), problem["plugin"], f["solver"].oracle(), opts or {},
@@ -284,8 +287,7 @@ class _Planner:
                                                                             self.v_max_mps))])
         oracle = ca.Function("nlp", [wv, pv], [cost / p_scale, gv], ["x", "p"], ["f", "g"])
         self._solver = Solver(f"mpc_{self.variant}", plugin, oracle, opts, self._compile_mode())
-        self._f = {"solver": self._solver.interpreted,
-                   "traj": ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T]),
+        self._f = {"traj": ca.Function("traj", [wv, pv], [ca.horzcat(*X).T, ca.horzcat(*U).T]),
                    "cost": ca.Function("cost", [wv, pv], [cost]), "F": F, "F_clip": F_clip,
                    "roll": F.mapaccum("roll", N), "roll_clip": F_clip.mapaccum("roll_clip", N),
                    "cold": self._cold_law(F_clip)}

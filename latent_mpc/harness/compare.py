@@ -2,9 +2,10 @@
 
 Every method gets fresh controllers and the same trial seeds (``eval.split``: ``dev`` trial i uses seed
 + i, ``test`` the release's test block ``config.TEST_BLOCK``), so each trial starts identically for every
-method; a table on the test block is refused from a dirty tree. Trials run in jobs of CHUNK on ``eval.backend`` (this process
-or local worker processes, or a Ray cluster; see ``dispatch``); a worker that dies has only its
-unfinished trials run again, and ``compare --resume`` continues an interrupted comparison.
+method; a table on the test block is refused from a dirty tree. Trials run in jobs of CHUNK on
+``eval.backend`` (this process or local worker processes, or a Ray cluster; see ``dispatch``); a worker
+that dies has only its unfinished trials run again, and ``compare --resume`` continues an interrupted
+comparison.
 """
 
 from __future__ import annotations

@@ -1,0 +1,122 @@
+"""``make tables``: the README's and docs' result tables, generated from committed results.
+
+Each table lives in its page between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``; :data:`TABLES`
+names the results folder behind each. A table is the folder's ``table.csv`` (rendered as the comparison
+command renders it) under a line saying which command made it, at which revision, on which machine, and
+which policies (sha256) it read. ``analysis/results/MANIFEST.csv`` lists every row of every table with the
+same provenance. Rebuilding refuses a source whose revision is dirty, and a table whose rows come from
+different revisions, machines or policies cannot arise: one table is one folder, written by one command.
+
+Run: ``.venv/bin/python -m analysis.tables`` (writes), ``--check`` (exit 1 when a page or the manifest
+differs from what the results say; ``tests/test_tables.py`` runs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import re
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from latent_mpc.harness.compare import format_table
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "analysis" / "results"
+MANIFEST = RESULTS / "MANIFEST.csv"
+#: table name -> (results folder under analysis/results, the pages that show it)
+TABLES = {
+    "headline": ("compare-test-2dc3946", ("README.md", "docs/results.md")),
+    "dev": ("compare-dev-2dc3946", ("README.md", "docs/results.md")),
+}
+COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
+           "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
+
+
+class TableError(RuntimeError):
+    """A results folder cannot back a table (missing file, dirty revision)."""
+
+
+def _source(folder: str) -> tuple[pd.DataFrame, dict]:
+    root = RESULTS / folder
+    for f in ("table.csv", "run.json"):
+        if not (root / f).exists():
+            raise TableError(f"{root / f}: missing (the table's source)")
+    info = json.loads((root / "run.json").read_text())
+    if str(info.get("git_revision", "")).endswith("-dirty") and not info.get("config", {}).get("eval", {}).get(
+            "allow_dirty"):
+        raise TableError(f"{root}: made at a dirty revision ({info['git_revision']}); tables come from commits")
+    return pd.read_csv(root / "table.csv"), info
+
+
+def _command(info: dict) -> str:
+    argv = [a for a in info.get("command", []) if not a.endswith("__main__.py")]
+    return "python -m latent_mpc " + " ".join(argv) if argv else "?"
+
+
+def render(name: str) -> str:
+    """The block of table ``name``: provenance line and the table."""
+    folder = TABLES[name][0]
+    table, info = _source(folder)
+    sha = ", ".join(f"{m} `{h[:12]}`" for m, h in sorted(info.get("policy_sha256", {}).items()))
+    return (f"`{_command(info)}` at `{info['git_revision'][:12]}` on {info.get('machine', '?')}; "
+            f"`analysis/results/{folder}`; policies (sha256) {sha or 'none'}.\n\n{format_table(table)}\n")
+
+
+def manifest() -> str:
+    """MANIFEST.csv: one line per row of every table, with its provenance."""
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for name, (folder, _) in TABLES.items():
+        table, info = _source(folder)
+        for _, r in table.iterrows():
+            w.writerow([name, r.method, f"{r.success_pct:.0f}", f"{r.collision_pct:.0f}", f"{r.timeout_pct:.0f}",
+                        f"{r.mean_speed_mps:.2f}", "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}",
+                        int(r.trials), r.seeds, f"analysis/results/{folder}/table.csv", _command(info),
+                        info["git_revision"], info.get("machine", ""), info.get("policy_sha256", {}).get(r.method, "")])
+    return out.getvalue()
+
+
+def fill(text: str, name: str, block: str) -> str:
+    """``text`` with the block of table ``name`` replaced (ValueError when its markers are missing)."""
+    pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.S)
+    if not pattern.search(text):
+        raise ValueError(f"no <!-- table:{name} --> ... <!-- /table:{name} --> block")
+    return pattern.sub(lambda m: m.group(1) + block + m.group(2), text)
+
+
+def pages() -> dict[Path, str]:
+    """Every page and the manifest as the committed results make them."""
+    out: dict[Path, str] = {}
+    for name, (_, shown_in) in TABLES.items():
+        block = render(name)
+        for page in shown_in:
+            path = REPO / page
+            out[path] = fill(out.get(path, path.read_text()), name, block)
+    out[MANIFEST] = manifest()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only compare; exit 1 on any difference")
+    args = ap.parse_args(argv)
+    stale = [p for p, text in pages().items() if not p.exists() or p.read_text() != text]
+    if args.check:
+        for p in stale:
+            print(f"{p.relative_to(REPO)} differs from its results: run make tables", file=sys.stderr)
+        return 1 if stale else 0
+    for p, text in pages().items():
+        if p in stale:
+            p.write_text(text)
+            print(f"wrote {p.relative_to(REPO)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

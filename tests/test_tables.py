@@ -1,0 +1,43 @@
+"""make tables: the README's and docs' result tables agree with the committed results they name."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from analysis import tables
+
+
+def test_every_generated_table_and_the_manifest_agree_with_their_results():
+    assert tables.main(["--check"]) == 0, "a table block or MANIFEST.csv is stale: run make tables"
+    assert tables.pages() == tables.pages()  # idempotent: the same results give the same pages
+
+
+def test_the_manifest_names_each_row_with_its_revision_machine_and_policy_hashes():
+    rows = pd.read_csv(tables.MANIFEST)
+    for name, (folder, _) in tables.TABLES.items():
+        info = json.loads((tables.RESULTS / folder / "run.json").read_text())
+        got = rows[rows.table == name]
+        assert len(got) == len(pd.read_csv(tables.RESULTS / folder / "table.csv"))
+        assert set(got.git_revision) == {info["git_revision"]} and set(got.machine) == {info["machine"]}
+        learned = got[got.method.isin(["ours", "vanilla-rl"])]
+        assert (learned.policy_sha256.str.len() == 64).all()
+
+
+def test_a_block_needs_its_markers_and_a_dirty_source_is_refused(tmp_path, monkeypatch):
+    assert tables.fill("a\n<!-- table:x -->\nold\n<!-- /table:x -->\nb", "x", "new\n") == \
+        "a\n<!-- table:x -->\nnew\n<!-- /table:x -->\nb"
+    with pytest.raises(ValueError, match="table:y"):
+        tables.fill("no markers", "y", "new\n")
+    (tmp_path / "dirty").mkdir()
+    (tmp_path / "dirty" / "table.csv").write_text("method\nours\n")
+    (tmp_path / "dirty" / "run.json").write_text(json.dumps({"git_revision": "0123abc-dirty"}))
+    monkeypatch.setattr(tables, "RESULTS", tmp_path)
+    with pytest.raises(tables.TableError, match="dirty"):
+        tables._source("dirty")
+
+
+def test_the_cli_page_is_generated_from_the_current_help():
+    from analysis import cli_doc
+
+    assert cli_doc.main(["--check"]) == 0, "docs/cli.md is stale: run make docs"
