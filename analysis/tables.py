@@ -30,8 +30,8 @@ RESULTS = REPO / "analysis" / "results"
 MANIFEST = RESULTS / "MANIFEST.csv"
 #: table name -> (results folder under analysis/results, the pages that show it)
 TABLES = {
-    "headline": ("compare-test-2dc3946", ("README.md", "docs/results.md")),
-    "dev": ("compare-dev-2dc3946", ("README.md", "docs/results.md")),
+    "headline": ("compare-test-2b03e20", ("README.md", "docs/results.md")),
+    "dev": ("compare-dev-2b03e20", ("README.md", "docs/results.md")),
 }
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
@@ -47,8 +47,7 @@ def _source(folder: str) -> tuple[pd.DataFrame, dict]:
         if not (root / f).exists():
             raise TableError(f"{root / f}: missing (the table's source)")
     info = json.loads((root / "run.json").read_text())
-    if str(info.get("git_revision", "")).endswith("-dirty") and not info.get("config", {}).get("eval", {}).get(
-            "allow_dirty"):
+    if str(info.get("git_revision", "")).endswith("-dirty"):
         raise TableError(f"{root}: made at a dirty revision ({info['git_revision']}); tables come from commits")
     return pd.read_csv(root / "table.csv"), info
 

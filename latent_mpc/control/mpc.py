@@ -178,6 +178,10 @@ class _Planner:
         for key, value in want.items():
             if problem[key] != value:
                 raise ValueError(f"{root}: a saved {key} of {problem[key]!r}, the configuration's is {value!r}")
+        missing = [name for name in self.FUNCTIONS if not (root / f"{name}.casadi").exists()]
+        if missing:
+            raise ValueError(f"{root}: no {', '.join(missing)} (.casadi): written by another version of this "
+                             "problem's functions; export the policy again")
         f = {name: ca.Function.load(str(root / f"{name}.casadi")) for name in self.FUNCTIONS}
         if f["solver"].size1_in("x0") != problem["nw"]:
             raise ValueError(f"{root}: the solver takes {f['solver'].size1_in('x0')} variables, problem.json says "

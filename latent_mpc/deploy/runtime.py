@@ -27,7 +27,7 @@ from latent_mpc.atomic import sha256_file
 from latent_mpc.config import EgoConfig, MPCConfig, build, flatten
 from latent_mpc.control import ReferenceMPC, ReferenceTracker
 
-EXPORT_FORMAT = "latent-mpc-export/1"
+EXPORT_FORMAT = "latent-mpc-export/2"  # /2: the MPC carries its cold-start law and solver options
 MANIFEST = "manifest.json"
 
 
