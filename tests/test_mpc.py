@@ -340,3 +340,28 @@ def test_without_a_compiler_on_path_the_solver_stays_interpreted(compiling, monk
     with pytest.warns(RuntimeWarning, match="no C compiler"):
         m = ReferenceMPC(MPCConfig(horizon=6, compile="wait"))
     assert m._solver.compiled is None and m.solve(np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2), GOAL, Z0).success
+
+
+def test_a_dead_compiles_lock_is_taken_over_and_a_failed_compile_is_not_retried(compiling):
+    """A lock whose process is gone (a killed compile) does not keep the problem interpreted; a compile that
+    failed leaves a .failed file: later builds warn and solve interpreted instead of compiling again."""
+    import subprocess
+    import sys
+
+    from latent_mpc.control.functions import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler: the fallback is tested above")
+    cfg = MPCConfig(horizon=5, compile="off")
+    key_path = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))._solver.path
+    key_path.unlink()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    key_path.with_suffix(".lock").write_text(dead.stdout.strip())
+    m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+    assert m._solver.compiled is not None and not key_path.with_suffix(".lock").exists()
+    key_path.unlink()
+    key_path.with_suffix(".failed").write_text("RuntimeError: gcc said no\n")
+    with pytest.warns(RuntimeWarning, match="failed before"):
+        m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
+    assert m._solver.compiled is None and not key_path.exists()
+    assert m.solve(np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2), GOAL, Z0).success

@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -74,7 +75,7 @@ CACHE_ENV = "LATENT_MPC_CACHE_DIR"
 #: -O1 without -march or -ffast-math: gcc keeps the interpreter's operation order, so the compiled
 #: solver computes the same bits (tested); -O2 compiles longer for no measured gain.
 FLAGS = ("-O1",)
-_STALE_LOCK_S = 3600.0  # a compile lock older than this is taken to be a dead compile's
+_STALE_LOCK_S = 3600.0  # a compile running longer than this is taken to be hung
 _warned: set[str] = set()
 
 
@@ -162,32 +163,55 @@ class Solver:
         return True
 
     def _compile(self, wait: bool) -> None:
-        """Compile into the cache in a child process (one per key: a lock file keeps the others out)."""
+        """Compile into the cache in a child process, one per key: a lock file holding the child's pid keeps
+        the others out (a lock whose process is gone is taken over); a compile that failed leaves a
+        ``.failed`` file, and the problem then stays interpreted on this machine (delete it to retry)."""
         root = self.path.parent
         root.mkdir(parents=True, exist_ok=True)
-        lock = self.path.with_suffix(".lock")
+        lock, failed = self.path.with_suffix(".lock"), self.path.with_suffix(".failed")
+        if failed.exists():
+            _warn_once(f"compiling {self.name} failed before ({failed}): solving interpreted")
+            return
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            os.close(fd)
+            os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
         except FileExistsError:
-            if time.time() - lock.stat().st_mtime < _STALE_LOCK_S:
-                if wait:
-                    while lock.exists() and not self.path.exists():
-                        time.sleep(0.5)
+            if _lock_alive(lock):
+                while wait and lock.exists() and not self.path.exists():
+                    time.sleep(0.5)
                 return
-            lock.touch()  # a dead compile's lock: take it over
+            lock.write_text("")  # a dead compile's lock: take it over
         job = self.path.with_suffix(".job.json")
         self.oracle.save(str(self.path.with_suffix(".oracle")))
         job.write_text(json.dumps({"name": self.name, "plugin": self.plugin, "opts": self.opts,
                                    "oracle": str(self.path.with_suffix(".oracle")), "out": str(self.path),
-                                   "lock": str(lock)}))
-        log = open(self.path.with_suffix(".log"), "w")
-        code = f"from latent_mpc.control.functions import compile_job; compile_job({str(job)!r})"
-        proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        log.close()
-        if wait and proc.wait() != 0:
+                                   "lock": str(lock), "failed": str(failed)}))
+        with open(self.path.with_suffix(".log"), "w") as log:
+            code = f"from latent_mpc.control.functions import compile_job; compile_job({str(job)!r})"
+            proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=log, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+        lock.write_text(str(proc.pid))
+        if not wait:
+            threading.Thread(target=proc.wait, daemon=True).start()  # reaped when it ends, not left a zombie
+        elif proc.wait() != 0:
             _warn_once(f"compiling {self.name} failed (see {self.path.with_suffix('.log')}): solving interpreted")
+
+
+def _lock_alive(lock: Path) -> bool:
+    """Whether a compile lock belongs to a running compile: its pid is alive (an empty lock, the parent
+    between creating it and starting the child, counts for a minute)."""
+    try:
+        text, age = lock.read_text().strip(), time.time() - lock.stat().st_mtime
+    except FileNotFoundError:
+        return False
+    if not text:
+        return age < 60.0
+    try:
+        os.kill(int(text), 0)
+    except (ProcessLookupError, ValueError):
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return age < _STALE_LOCK_S
 
 
 def compile_job(job_file: str) -> None:
@@ -204,6 +228,9 @@ def compile_job(job_file: str) -> None:
         solver.save(tmp)
         os.replace(tmp, job["out"])
         del solver  # its destructor removes CasADi's files before the scratch directory goes
+    except Exception as exc:
+        Path(job["failed"]).write_text(f"{type(exc).__name__}: {exc}\n")
+        raise
     finally:
         for f in (job["lock"], job["oracle"], job_file):
             Path(f).unlink(missing_ok=True)
