@@ -30,8 +30,8 @@ RESULTS = REPO / "analysis" / "results"
 MANIFEST = RESULTS / "MANIFEST.csv"
 #: table name -> (results folder under analysis/results, the pages that show it)
 TABLES = {
-    "headline": ("compare-test-2b03e20", ("README.md", "docs/results.md")),
-    "dev": ("compare-dev-2b03e20", ("README.md", "docs/results.md")),
+    "headline": ("compare-test-efff605", ("README.md", "docs/results.md")),
+    "dev": ("compare-dev-efff605", ("README.md", "docs/results.md")),
 }
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")

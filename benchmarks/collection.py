@@ -7,7 +7,8 @@ Vanilla-RL; the learner does the recipe's ``sac.updates_per_round / sac.update_e
 per env step on a pre-filled buffer, with ``--threads`` torch threads (default: ``train.threads``).
 Prints the median and p5 over repeats, and where a step's time goes: its wall time per worker against
 the mean MPC solve and ``env.step()`` times of the same steps (the platform's own share is the rest).
-Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3] [--threads 1]``.
+Run: ``.venv/bin/python benchmarks/collection.py [--steps 400] [--repeats 3] [--threads 1] [--methods ours]
+[--workers 1]``.
 """
 
 from __future__ import annotations
@@ -65,13 +66,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=TrainConfig().threads)
+    ap.add_argument("--methods", default="ours,vanilla-rl", help="comma-separated")
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"{args.repeats} repeats x {args.steps} env steps, torch threads {args.threads}")
     print("| method | workers | learning | env steps/s (median, p5) | updates/s | vs serial | ms a step per worker | "
           "MPC solve ms | env.step() ms | step / (solve + env.step) |\n|---|---|---|---|---|---|---|---|---|---|")
-    for method in ("ours", "vanilla-rl"):
-        for w in (1, 2):
+    for method in args.methods.split(","):
+        for w in (int(n) for n in args.workers.split(",")):
             serial = None
             for mode in ("collect", "serial", "overlap"):
                 r = np.array([rates(method, w, args.steps, mode, k) for k in range(args.repeats)])
