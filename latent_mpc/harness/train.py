@@ -325,10 +325,35 @@ class Collector:
             self.vec = None
 
 
+class LeanInfo(gym.Wrapper):
+    """A collection worker's env: its steps' info cut to what :class:`Collector` reads, so the rest (lidar,
+    plan, reference, ...) is not pickled through the worker's pipe every step (with one worker that took
+    ~2 ms of a ~10 ms step of ours)."""
+
+    KEYS = ("reason", "mean_speed_mps", "step_time_s")
+    MPC_LOG = ("solve_time_s", "fallback", "mpc_success")
+
+    def _lean(self, info: dict) -> dict:
+        out = {k: info[k] for k in self.KEYS if k in info}
+        if "mpc_log" in info:
+            out["mpc_log"] = {k: info["mpc_log"][k] for k in self.MPC_LOG}
+        return out
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs, self._lean(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._lean(info)
+
+
 def _make_method_env(cfg: Config):
-    """A picklable factory: the method's env in whichever process calls it (no oracle for the learned methods)."""
+    """A picklable factory: the method's env in whichever process calls it (no oracle for the learned methods),
+    its info cut to what collection reads."""
     method = cfg.train.method
-    return faults.collection_env(method_env(method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[method]), cfg.mpc))
+    env = method_env(method, RingRoadEnv(cfg.env, oracle=USES_ORACLE[method]), cfg.mpc, log_plan=False)
+    return LeanInfo(faults.collection_env(env))
 
 
 class EnvFactory:

@@ -18,9 +18,9 @@ def goal_state(info: dict, cfg: MPCConfig, reference: bool = False) -> np.ndarra
     return control_goal_state(info["x_goal_m"], info["ego_frenet"][0], cfg, reference)
 
 
-def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False) -> dict:
-    """Per-step columns: solve time/success/status, fallback, x_ref with its weights Q_ref and the plan in
-    the global frame."""
+def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = False, plan: bool = True) -> dict:
+    """Per-step columns: solve time/success/status, fallback, x_ref with its weights Q_ref and (``plan``) the
+    plan in the global frame, for the episode logs and rendering."""
     out = {"solve_time_s": np.nan, "mpc_success": False, "mpc_status": "not solved", "mpc_iterations": 0,
            "fallback": source in ("shifted", "stop"), "control_source": source, "nonfinite_action": nonfinite,
            **{f"{n}_ref": np.nan for n in STATE_NAMES}, "X_ref": np.nan, "Y_ref": np.nan,
@@ -34,7 +34,7 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
         X, Y, _ = to_global(line, sol.x_ref[:1], sol.x_ref[1:2], sol.x_ref[2:3])
         out.update({f"{n}_ref": r for n, r in zip(STATE_NAMES, sol.x_ref)}, X_ref=float(X[0]), Y_ref=float(Y[0]),
                    **{f"q_{n}_ref": float(q) for n, q in zip(STATE_NAMES, sol.q_ref)})
-    if sol.success:
+    if sol.success and plan:
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
     return out

@@ -21,8 +21,11 @@ from latent_mpc.sim import RingRoadEnv
 class LatentMPCEnv(gym.Wrapper):
     """Action: z = (x_ref, y_ref, psi_ref, v_ref, Q_x, Q_y, Q_psi, Q_v) within Table II."""
 
-    def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig):
+    def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig, log_plan: bool = True):
+        """``log_plan``: put the plan, in the global frame, into each step's log (for logs and rendering;
+        training collection does without)."""
         super().__init__(env)
+        self.log_plan = log_plan
         self.tracker = ReferenceTracker(ReferenceMPC(mpc_cfg), mpc_cfg.ego)
         low, high = mpc_cfg.ranges.low_high()
         self.action_space = gym.spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32))
@@ -37,6 +40,6 @@ class LatentMPCEnv(gym.Wrapper):
     def step(self, z):
         u, source, sol, nonfinite = self.tracker.control(z, self._info["ego_frenet"], self._info["x_goal_m"])
         obs, reward, terminated, truncated, info = self.env.step(u)
-        info["mpc_log"] = mpc_log(self.env.unwrapped.road, sol, source, nonfinite)
+        info["mpc_log"] = mpc_log(self.env.unwrapped.road, sol, source, nonfinite, self.log_plan)
         self._info = info
         return obs, reward, terminated, truncated, info

@@ -28,11 +28,12 @@ from latent_mpc.sim import RingRoadEnv
 USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
 
 
-def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig) -> gym.Env:
-    """The environment a method acts in (ours: z through the MPC; others: the control)."""
+def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig, log_plan: bool = True) -> gym.Env:
+    """The environment a method acts in (ours: z through the MPC, its plan logged when ``log_plan``; others:
+    the control)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
-    return LatentMPCEnv(env, mpc_cfg) if method == "ours" else ControlGuard(env)
+    return LatentMPCEnv(env, mpc_cfg, log_plan) if method == "ours" else ControlGuard(env)
 
 
 class PolicyController:
