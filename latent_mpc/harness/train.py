@@ -291,7 +291,7 @@ class Collector:
         rows = []
         mlog = info.get("mpc_log", {})  # vector infos are dicts of per-env arrays
         self.totals["steps"] += self.workers
-        self.totals["env_step_s"] += float(np.sum(info["step_time_s"]))
+        self.totals["env_step_s"] += float(np.sum(info.get("step_time_s", 0.0)))
         if "solve_time_s" in mlog:
             self.totals["solve_s"] += float(np.nansum(mlog["solve_time_s"]))
         for i in range(self.workers):
@@ -330,13 +330,14 @@ class LeanInfo(gym.Wrapper):
     plan, reference, ...) is not pickled through the worker's pipe every step (with one worker that took
     ~2 ms of a ~10 ms step of ours)."""
 
-    KEYS = ("reason", "mean_speed_mps", "step_time_s")
+    KEYS = ("reason", "mean_speed_mps")
     MPC_LOG = ("solve_time_s", "fallback", "mpc_success")
 
     def _lean(self, info: dict) -> dict:
         out = {k: info[k] for k in self.KEYS if k in info}
+        out["step_time_s"] = getattr(self.env.unwrapped, "last_step_s", 0.0)  # env.step()'s own wall time [s]
         if "mpc_log" in info:
-            out["mpc_log"] = {k: info["mpc_log"][k] for k in self.MPC_LOG}
+            out["mpc_log"] = {k: v for k, v in info["mpc_log"].items() if k in self.MPC_LOG}
         return out
 
     def reset(self, **kwargs):

@@ -102,6 +102,8 @@ class RingRoadEnv(gym.Env):
         self.frenet = np.zeros(4)  # ego (x, y, psi, v) in the centerline frame
         self.x_goal_m = 0.0
         self.steps = 0
+        self.last_step_s = 0.0  # the last step()'s own wall time (SUMO, lidar, reward; not in info: seeded
+        # episodes give identical infos) [s]
         self._seg: int | None = None  # ego's centerline segment, the next search's hint
         self._pseg = np.full(len(self.ids), -1)  # the same for each participant (-1: unknown)
         self._speed_sum = 0.0
@@ -205,7 +207,7 @@ class RingRoadEnv(gym.Env):
         terminated = reason in ("success", "collision", "off_road", "ego_lost")
         truncated = reason == "timeout"
         self._done = terminated or truncated
-        info["step_time_s"] = time.perf_counter() - t0  # this step's own wall time (SUMO, lidar, reward) [s]
+        self.last_step_s = time.perf_counter() - t0  # this step's own wall time (SUMO, lidar, reward) [s]
         return obs, float(sum(terms.values())), terminated, truncated, info
 
     # ------------------------------------------------------------------------------ sensing
