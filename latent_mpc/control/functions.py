@@ -122,6 +122,7 @@ class Solver:
             self.mode = "off"
         if self.mode == "off":
             return
+        self.cc = cc
         self.path = cache_dir() / f"{self.key(cc)}.casadi"
         if not self.refresh():
             self._compile(wait=self.mode == "wait")
@@ -184,7 +185,7 @@ class Solver:
         self.oracle.save(str(self.path.with_suffix(".oracle")))
         job.write_text(json.dumps({"name": self.name, "plugin": self.plugin, "opts": self.opts,
                                    "oracle": str(self.path.with_suffix(".oracle")), "out": str(self.path),
-                                   "lock": str(lock), "failed": str(failed)}))
+                                   "lock": str(lock), "failed": str(failed), "compiler": self.cc}))
         with open(self.path.with_suffix(".log"), "w") as log:
             code = f"from latent_mpc.control.functions import compile_job; compile_job({str(job)!r})"
             proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, stdout=log, stderr=subprocess.STDOUT,
@@ -222,7 +223,7 @@ def compile_job(job_file: str) -> None:
     os.chdir(scratch.name)
     try:
         opts = dict(job["opts"], jit=True, compiler="shell", jit_serialize="embed",
-                    jit_options={"flags": list(FLAGS), "verbose": False})
+                    jit_options={"compiler": job["compiler"], "flags": list(FLAGS), "verbose": False})
         solver = ca.nlpsol(job["name"], job["plugin"], ca.Function.load(job["oracle"]), opts)
         tmp = job["out"] + f".{os.getpid()}.tmp"
         solver.save(tmp)
