@@ -105,16 +105,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only compare; exit 1 on any difference")
     args = ap.parse_args(argv)
-    stale = [p for p, text in pages().items() if not p.exists() or p.read_text() != text]
-    if args.check:
-        for p in stale:
+    stale = {p: text for p, text in pages().items() if not p.exists() or p.read_text() != text}
+    for p, text in stale.items():
+        if args.check:
             print(f"{p.relative_to(REPO)} differs from its results: run make tables", file=sys.stderr)
-        return 1 if stale else 0
-    for p, text in pages().items():
-        if p in stale:
+        else:
             p.write_text(text)
             print(f"wrote {p.relative_to(REPO)}")
-    return 0
+    return 1 if args.check and stale else 0
 
 
 if __name__ == "__main__":

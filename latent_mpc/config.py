@@ -385,8 +385,8 @@ class MPCConfig:
     max_iter: int = F(0, "solver iteration cap per start; 0 = the preset's (paper 1000, fast 200, authors 100) [-]")
     tol: float = F(0.0, "solver convergence tolerance; 0 = the preset's (paper 1e-6, fast and authors 1e-4 on "
                         "their own, for fast the scaled, objective) [-]")
-    mu_init: float = F(0.0, "initial barrier parameter; 0 = the preset's (fast with fatrop 1e-3, else IPOPT's 0.1) "
-                            "[-]")
+    mu_init: float = F(0.0, "initial barrier parameter; 0 = the preset's (ours' fast preset with fatrop 1e-3, "
+                            "every other problem and preset IPOPT's and fatrop's default 0.1) [-]")
     max_wall_time_s: float = F(0.0, "IPOPT wall-time budget per start, 0 = none (checked between iterations; "
                                     "fatrop has none) [s]")
     warm_start: bool = F(True, "fast solver: start from the previous converged plan, shifted and rolled out from the "

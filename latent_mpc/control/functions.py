@@ -10,6 +10,7 @@ and casadi only.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -92,6 +93,12 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "latent-mpc" / "casadi"
 
 
+@functools.lru_cache(maxsize=None)
+def _compiler_version(cc: str) -> str:
+    """The first line of ``cc --version`` (asked once per process, not at every MPC build)."""
+    return (subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines() or [""])[0]
+
+
 def compiler() -> str | None:
     """The C compiler CasADi's shell JIT would call (``cc``/``gcc`` on PATH), or None."""
     return shutil.which("gcc") or shutil.which("cc")
@@ -142,9 +149,8 @@ class Solver:
 
     def key(self, cc: str) -> str:
         """sha256 over everything that defines the compiled solver."""
-        version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1]
         parts = [self.oracle.serialize(), self.plugin, json.dumps(self.opts, sort_keys=True), ca.__version__,
-                 cc, *version, *FLAGS]
+                 cc, _compiler_version(cc), *FLAGS]
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
     def refresh(self) -> bool:

@@ -105,8 +105,11 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
 def headline_check(cfg: Config) -> None:
     """A table on the test block comes from one committed revision: refused from a dirty tree unless
     ``eval.allow_dirty``."""
-    if cfg.eval.split == "test" and not cfg.eval.allow_dirty and git_revision().endswith("-dirty"):
-        raise ConfigError(f"eval.split: a test-block table runs from a committed tree, and {git_revision()} has "
+    if cfg.eval.split != "test" or cfg.eval.allow_dirty:
+        return
+    revision = git_revision()
+    if revision.endswith("-dirty"):
+        raise ConfigError(f"eval.split: a test-block table runs from a committed tree, and {revision} has "
                           "uncommitted changes; commit them (or give --eval.allow-dirty, recorded in run.json)")
 
 
