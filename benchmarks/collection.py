@@ -25,8 +25,8 @@ from latent_mpc.harness.train import Collector, EnvFactory, new_agent, probe_spa
 
 
 def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[float, ...]:
-    """(env steps/s, updates/s, ms per env step, its mean MPC solve ms, its mean env.step() ms) of ``steps``
-    env steps; mode: 'collect' | 'serial' | 'overlap'."""
+    """(env steps/s, updates/s, ms per env step, its mean MPC solve ms, its mean env.step() ms, % of its MPC
+    solves converged) of ``steps`` env steps; mode: 'collect' | 'serial' | 'overlap'."""
     cfg = make_config({"train.method": method, "train.workers": workers}, train=True)
     spaces = probe_spaces(EnvFactory(cfg))
     agent = new_agent(cfg, spaces, seed)  # as train() builds it
@@ -58,7 +58,9 @@ def rates(method: str, workers: int, steps: int, mode: str, seed: int) -> tuple[
         col.close()
     tot = col.totals  # the steps received (the first reset's are not steps)
     per_step = 1e3 / tot["steps"]
-    return n / dt, done_updates / dt, 1e3 * dt * workers / n, tot["solve_s"] * per_step, tot["env_step_s"] * per_step
+    converged = 100 * tot["converged"] / tot["solves"] if tot["solves"] else np.nan
+    return (n / dt, done_updates / dt, 1e3 * dt * workers / n, tot["solve_s"] * per_step, tot["env_step_s"] * per_step,
+            converged)
 
 
 def main() -> None:
@@ -72,7 +74,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"{args.repeats} repeats x {args.steps} env steps, torch threads {args.threads}")
     print("| method | workers | learning | env steps/s (median, p5) | updates/s | vs serial | ms a step per worker | "
-          "MPC solve ms | env.step() ms | step / (solve + env.step) |\n|---|---|---|---|---|---|---|---|---|---|")
+          "MPC solve ms | env.step() ms | step / (solve + env.step) | converged % |\n|---|---|---|---|---|---|---|---|---|---|---|")
     for method in args.methods.split(","):
         for w in (int(n) for n in args.workers.split(",")):
             serial = None
@@ -84,7 +86,7 @@ def main() -> None:
                 step, solve, env = (float(np.mean(r[:, i])) for i in (2, 3, 4))
                 print(f"| {method} | {w} | {mode} | {med:.1f}, {np.percentile(r[:, 0], 5):.1f} | "
                       f"{np.median(r[:, 1]):.1f} | {rel} | {step:.2f} | {solve:.2f} | {env:.2f} | "
-                      f"{step / (solve + env):.2f} |", flush=True)
+                      f"{step / (solve + env):.2f} | {np.mean(r[:, 5]):.2f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -223,8 +223,9 @@ class Collector:
         self._stats: list[dict] = []
         self._sent: Exception | None = None  # a failure of the last send(), raised by receive()
         self._terminal = set(cfg.sac.terminal_reasons.split(","))
-        #: every received step, all envs together: its count, MPC solve time and env.step() time [s]
-        self.totals = {"steps": 0, "solve_s": 0.0, "env_step_s": 0.0}
+        #: every received step, all envs together: its count, MPC solves and how many converged, MPC solve time
+        #: and env.step() time [s]
+        self.totals = {"steps": 0, "solves": 0, "converged": 0, "solve_s": 0.0, "env_step_s": 0.0}
 
     @property
     def obs(self) -> np.ndarray:
@@ -293,7 +294,10 @@ class Collector:
         self.totals["steps"] += self.workers
         self.totals["env_step_s"] += float(np.sum(info.get("step_time_s", 0.0)))
         if "solve_time_s" in mlog:
+            solved = np.isfinite(np.asarray(mlog["solve_time_s"], dtype=float))
             self.totals["solve_s"] += float(np.nansum(mlog["solve_time_s"]))
+            self.totals["solves"] += int(solved.sum())
+            self.totals["converged"] += int(np.sum(np.asarray(mlog["mpc_success"], dtype=bool) & solved))
         for i in range(self.workers):
             st = self._stats[i]
             _account(st, float(r[i]), mlog, i)
