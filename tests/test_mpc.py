@@ -1,6 +1,9 @@
 """Reference MPC and Hard/Soft-MPC on the real CasADi/IPOPT (no SUMO)."""
 
 import dataclasses
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -307,7 +310,14 @@ def test_a_compiled_solver_plans_the_same_bits_and_is_cached(compiling):
     stamp = cached.stat().st_mtime_ns
     again = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
     assert again._solver.compiled is not None and cached.stat().st_mtime_ns == stamp  # loaded, not rebuilt
-    assert sorted(p.suffix for p in compiling.iterdir()) == [".casadi", ".log"]  # no lock, job or oracle left
+    # no compile lock, job or oracle left; CasADi's temporary files go to the cache's tmp/
+    assert sorted(p.suffix for p in compiling.iterdir() if p.is_file()) == [".casadi", ".load-lock", ".log"]
+    work = compiling.parent / "work"  # a process that exits without destructors (a pool worker) ...
+    work.mkdir()
+    code = ("import os; from latent_mpc.control.mpc import ReferenceMPC; from latent_mpc.config import MPCConfig;"
+            f"assert ReferenceMPC(MPCConfig(horizon=8, compile='wait'))._solver.compiled is not None; os._exit(0)")
+    subprocess.run([sys.executable, "-c", code], cwd=work, check=True, env=dict(os.environ))
+    assert list(work.iterdir()) == []  # ... leaves nothing in its working directory
     cached.write_bytes(cached.read_bytes()[:1000])
     with pytest.warns(RuntimeWarning, match="unusable"):
         broken = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
@@ -345,8 +355,6 @@ def test_without_a_compiler_on_path_the_solver_stays_interpreted(compiling, monk
 def test_a_dead_compiles_lock_is_taken_over_and_a_failed_compile_is_not_retried(compiling):
     """A lock whose process is gone (a killed compile) does not keep the problem interpreted; a compile that
     failed leaves a .failed file: later builds warn and solve interpreted instead of compiling again."""
-    import subprocess
-    import sys
 
     from latent_mpc.control.functions import compiler
 

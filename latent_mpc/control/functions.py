@@ -10,6 +10,7 @@ and casadi only.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import json
@@ -158,7 +159,7 @@ class Solver:
         if self.compiled is not None or self.mode == "off" or not self.path.exists():
             return self.compiled is not None
         try:
-            f = ca.Function.load(str(self.path))
+            f = _load(self.path)
             if (f.size1_in(0), f.size1_in(1)) != (self.oracle.size1_in(0), self.oracle.size1_in(1)):
                 raise ValueError("its sizes are another problem's")
         except Exception as exc:  # a truncated or foreign file: drop it, solve interpreted
@@ -201,6 +202,33 @@ class Solver:
             threading.Thread(target=proc.wait, daemon=True).start()  # reaped when it ends, not left a zombie
         elif proc.wait() != 0:
             _warn_once(f"compiling {self.name} failed (see {self.path.with_suffix('.log')}): solving interpreted")
+
+
+def _load(path: Path) -> ca.Function:
+    """Load a compiled solver from the cache.
+
+    Its shared library is written out from the file on a process's first load (when absent) and then
+    dlopened; one lock per file keeps a second process from truncating the library another is mapping.
+    Each loaded function holds an empty ``jit_tmp*.c`` in CasADi's temporary work directory until it is
+    destroyed, so a process that exits without destructors (a pool worker) leaves it behind: the work
+    directory is the cache's ``tmp/``, never the caller's working directory, and files older than a day
+    are swept there.
+    """
+    tmp = path.parent / "tmp"
+    tmp.mkdir(parents=True, exist_ok=True)
+    ca.GlobalOptions.setTempWorkDir(str(tmp) + os.sep)
+    for old in tmp.glob("jit_tmp*.c"):
+        try:
+            if time.time() - old.stat().st_mtime > 86400.0:
+                old.unlink()
+        except FileNotFoundError:
+            pass
+    with open(path.with_suffix(".load-lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            return ca.Function.load(str(path))
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _lock_alive(lock: Path) -> bool:
