@@ -1,10 +1,11 @@
-"""SAC gradient updates/s: the TorchRL path (SACLoss + SoftUpdate + replay buffer, as trained) against
-a hand-written SAC update with the same networks, batch and optimisers, measured in one run; against the
-leanest eager update of the same maths (what eager PyTorch can do without a compiler); and against the
-GEMM floor: the matrix products one SAC update cannot avoid, alone (no elementwise op, no optimiser,
-no Python), i.e. the rate no fp32 implementation of the update can beat on this machine.
+"""SAC gradient updates/s, measured in one run at the learner's thread count (``train.threads``): the
+update ``train`` runs (the agent's own SAC loss over TorchRL's replay buffer), the update it ran before
+0.3 (TorchRL's SACLoss + SoftUpdate + three Adams on the same networks and buffer), a hand-written SAC
+update with the same networks, batch and optimisers (issue 45's baseline), the leanest eager update of
+the same maths on preloaded tensors, and the GEMM floor: the matrix products one SAC update cannot
+avoid, alone (no elementwise op, no optimiser, no Python).
 
-Run: ``.venv/bin/python benchmarks/sac_updates.py [--updates 300] [--repeats 3] [--threads 2]``.
+Run: ``.venv/bin/python benchmarks/sac_updates.py [--updates 300] [--repeats 5] [--threads 1]``.
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from torchrl.objectives import SoftUpdate
+
 from latent_mpc.config import MPCConfig, SACConfig, TrainConfig, make_config
 from latent_mpc.harness.train import updates_due
-from latent_mpc.learning.sac import SACAgent
+from latent_mpc.learning.sac import SACAgent, torchrl_reference
 
 OBS, ACT = 77, 8
 
@@ -31,6 +34,33 @@ def torchrl_agent(cfg: SACConfig) -> SACAgent:
     agent.store(rng.normal(size=(n, OBS)), rng.uniform(low, high, size=(n, ACT)), rng.normal(size=n),
                 rng.normal(size=(n, OBS)), rng.random(n) < 0.02)
     return agent
+
+
+class TorchRLUpdate:
+    """The update ``train`` ran before 0.3: TorchRL's SACLoss, SoftUpdate and three fused Adams over an
+    agent's actor and (copies of) its critics, sampling the agent's replay buffer."""
+
+    def __init__(self, cfg: SACConfig):
+        self.agent = torchrl_agent(cfg)
+        self.loss = torchrl_reference(self.agent)
+        self.target = SoftUpdate(self.loss, tau=cfg.tau)
+        self.opts = [torch.optim.Adam(params, lr=cfg.lr, fused=True) for params in (
+            list(self.loss.actor_network_params.flatten_keys().values()),
+            list(self.loss.qvalue_network_params.flatten_keys().values()), [self.loss.log_alpha])]
+
+    def update(self, n: int) -> None:
+        norm = self.agent.norm.normalize
+        for _ in range(n):
+            batch = self.agent.buffer.sample()
+            batch.set("observation", norm(batch["observation"]))
+            batch.set(("next", "observation"), norm(batch["next", "observation"]))
+            losses = self.loss(batch)
+            for opt in self.opts:
+                opt.zero_grad()
+            (losses["loss_qvalue"] + losses["loss_actor"] + losses["loss_alpha"]).backward()
+            for opt in self.opts:
+                opt.step()
+            self.target.step()
 
 
 def replay(n: int = 5000) -> list[torch.Tensor]:
@@ -209,39 +239,35 @@ def rate(fn, n: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--updates", type=int, default=300)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=TrainConfig().threads, help="torch threads (train's default)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = make_config({}, train=True).sac  # ours' learner as it trains (its training preset)
-    agent, hand, lean = torchrl_agent(cfg), HandSAC(cfg), LeanSAC(cfg)
+    agent, before, hand, lean = torchrl_agent(cfg), TorchRLUpdate(cfg), HandSAC(cfg), LeanSAC(cfg)
     shapes = update_gemms(cfg)
     floor, flops = gemm_floor(shapes), sum(2 * m * k * n for m, k, n in shapes)
-    agent.update(20)
-    floor(20)
-    for _ in range(20):
-        hand.update()
-        lean.update()
-    ours, base, leanest, gemm = [], [], [], []
-    for _ in range(args.repeats):
-        ours.append(rate(agent.update, args.updates))
-        base.append(rate(lambda n: [hand.update() for _ in range(n)], args.updates))
-        leanest.append(rate(lambda n: [lean.update() for _ in range(n)], args.updates))
-        gemm.append(rate(floor, args.updates))
-    o, b, le, g = np.array(ours), np.array(base), np.array(leanest), np.array(gemm)
-    print(f"SAC updates/s (batch {cfg.batch_size}, 2x{cfg.hidden} nets, {args.threads} threads), "
-          f"{args.repeats} x {args.updates} updates")
-    print(f"| path | median | p5 (slow end) |\n|---|---|---|\n| TorchRL SACLoss (ours) | {np.median(o):.1f} | "
-          f"{np.percentile(o, 5):.1f} |\n| hand-written | {np.median(b):.1f} | {np.percentile(b, 5):.1f} |\n"
-          f"| leanest eager (batched critics, one backward, one fused Adam) | {np.median(le):.1f} | "
-          f"{np.percentile(le, 5):.1f} |\n"
-          f"| GEMM floor ({len(shapes)} fp32 products, {flops / 1e6:.0f} MFLOP per update) | "
-          f"{np.median(g):.1f} | {np.percentile(g, 5):.1f} |")
-    print(f"TorchRL / hand-written = {np.median(o) / np.median(b):.2f}x (issue 10's target: >= 1.5x)")
-    print(f"leanest eager / hand-written = {np.median(le) / np.median(b):.2f}x: what eager PyTorch reaches "
-          f"without a compiler")
-    print(f"GEMM floor / hand-written = {np.median(g) / np.median(b):.2f}x: the most any fp32 update can gain; "
-          f"hand-written runs at {np.median(b) * flops / 1e9:.0f} GFLOP/s, the floor at {np.median(g) * flops / 1e9:.0f}")
+    paths = {"train's update (own SAC loss, TorchRL replay buffer)": agent.update,
+             "before 0.3: TorchRL SACLoss + SoftUpdate": before.update,
+             "hand-written (the baseline)": lambda n: [hand.update() for _ in range(n)],
+             "leanest eager (preloaded tensors, no buffer or normaliser)": lambda n: [lean.update() for _ in range(n)],
+             f"GEMM floor ({len(shapes)} fp32 products, {flops / 1e6:.0f} MFLOP per update)": floor}
+    for fn in paths.values():
+        fn(20)
+    rates: dict[str, list[float]] = {name: [] for name in paths}
+    for _ in range(args.repeats):  # interleaved, so that a slow spell of the machine hits every path
+        for name, fn in paths.items():
+            rates[name].append(rate(fn, args.updates))
+    base = np.median(rates["hand-written (the baseline)"])
+    print(f"SAC updates/s (batch {cfg.batch_size}, {cfg.layers}x{cfg.hidden} nets, {cfg.critics} critics, "
+          f"{args.threads} thread(s)), {args.repeats} x {args.updates} updates")
+    print("| path | median | p5 (slow end) | / hand-written |\n|---|---|---|---|")
+    for name, r in rates.items():
+        print(f"| {name} | {np.median(r):.1f} | {np.percentile(r, 5):.1f} | {np.median(r) / base:.2f}x |")
+    print(f"train's update / hand-written = {np.median(rates[next(iter(paths))]) / base:.2f}x (issue 45's target: "
+          f">= 1.5x); / the update before 0.3 = {np.median(rates[next(iter(paths))]) / np.median(rates[list(paths)[1]]):.2f}x")
+    print(f"the hand-written update runs at {base * flops / 1e9:.0f} GFLOP/s, the GEMM floor at "
+          f"{np.median(rates[list(paths)[-1]]) * flops / 1e9:.0f}")
 
 
 if __name__ == "__main__":

@@ -5,4 +5,4 @@ stack; ``latent_mpc.sim`` registers the gymnasium environments (``gymnasium.make
 after ``import latent_mpc.sim``, or ``gymnasium.make("latent_mpc.sim:latent_mpc/RingRoad-v0")``).
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

@@ -293,6 +293,54 @@ def _transitions(rng: np.random.Generator, n: int = 64, obs_dim: int = 5) -> tup
             rng.normal(size=(n, obs_dim)), np.zeros(n, dtype=bool))
 
 
+@pytest.mark.parametrize("kw", [{}, {"critic_norm": "layer"}, {"critics": 4}, {"action_space": "box"},
+                                {"alpha_min": 0.012, "alpha_init": 0.012}])
+def test_the_agents_sac_loss_equals_torchrls_sacloss_on_the_same_batch(kw):
+    """The learner's own loss (stacked critics, shared first layer, tanh-Gaussian written out) gives TorchRL's
+    SACLoss's losses and gradients on the same minibatch and draws, to float32 rounding: the condition
+    under which issue 45 lets training leave SACLoss."""
+    from dataclasses import replace
+
+    from latent_mpc.learning.sac import SACAgent, torchrl_reference
+
+    sac = replace(make_config({}, train=True).sac, batch_size=64, lr_final=1.0, hidden=32, **kw)
+    low, high = np.array([-2.0, 0.0, 1.0]), np.array([3.0, 5.0, 1.5])
+    agent = SACAgent(7, low, high, sac, seed=0)
+    rng = np.random.default_rng(0)
+    n = 300
+    agent.store(rng.normal(size=(n, 7)), rng.uniform(low, high, size=(n, 3)), rng.normal(size=n),
+                rng.normal(size=(n, 7)), rng.random(n) < 0.2)  # some terminal: the bootstrap is masked
+    agent.update(5)  # critics, targets and temperature away from their initial values
+    reference = torchrl_reference(agent)
+    batch = agent.buffer.sample()
+    for key in ("observation", ("next", "observation")):
+        batch.set(key, agent.norm.normalize(batch[key]))
+    grads = []
+    for run in ("torchrl", "agent"):
+        agent.opt.zero_grad()
+        torch.manual_seed(3)
+        if run == "torchrl":
+            out = reference(batch.clone())
+            out = {"loss_q": out["loss_qvalue"], **{k: out[k] for k in ("loss_actor", "loss_alpha", "alpha", "entropy")}}
+            critic_grads = [reference.qvalue_network_params.flatten_keys()[f"module.{(3 if kw.get('critic_norm') else 2) * i}"
+                                                                              ".weight"] for i in range(3)]
+        else:
+            out = agent.losses(batch["observation"], batch["action"], batch["next", "reward"],
+                               batch["next", "observation"], batch["next", "terminated"])
+        (out["loss_q"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        actor = [p.grad.clone() for p in agent.actor.parameters()]
+        alpha = (reference.log_alpha if run == "torchrl" else agent.log_alpha).grad.clone()
+        critic = ([g.grad.transpose(1, 2).clone() for g in critic_grads] if run == "torchrl"
+                  else [w.grad.clone() for w in agent.critics.weights])
+        grads.append(({k: float(v.detach()) for k, v in out.items()}, actor, alpha, critic))
+    (want, *want_grads), (got, *got_grads) = grads
+    assert got == pytest.approx(want, rel=1e-5, abs=1e-7)
+    for w, g in zip(want_grads, got_grads):
+        for a, b in zip(w if isinstance(w, list) else [w], g if isinstance(g, list) else [g]):
+            torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6 * float(a.abs().max()))
+    assert all(float(a.abs().max()) > 0 for a in want_grads[0])  # the gradients compared are not all zero
+
+
 def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone():
     from dataclasses import replace
 
@@ -301,60 +349,34 @@ def test_critic_layer_norm_trains_the_critics_and_leaves_the_policy_file_alone()
     sac = replace(make_config({}, train=True).sac, batch_size=16, critic_norm="layer", lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
     plain = SACAgent(5, LOW, HIGH, replace(sac, critic_norm="none"), seed=0)
-    ln = [m for m in agent.qvalue.modules() if isinstance(m, torch.nn.LayerNorm)]
-    assert len(ln) == sac.layers and not any(isinstance(m, torch.nn.LayerNorm) for m in agent.actor.modules())
+    assert len(agent.critics.gains) == sac.layers and not plain.critics.gains
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in agent.actor.modules())
     assert agent.state()["policy"]["actor"].keys() == plain.state()["policy"]["actor"].keys()
-    rng = np.random.default_rng(0)
-    agent.store(*_transitions(rng))
-    norms = ("module.1.weight", "module.4.weight")  # the two critics' LayerNorm gains (stacked)
-    before = {k: agent.loss.qvalue_network_params.flatten_keys()[k].clone() for k in norms}
+    agent.store(*_transitions(np.random.default_rng(0)))
+    before = [g.detach().clone() for g in agent.critics.gains]
     out = agent.update(3)
-    after = agent.loss.qvalue_network_params.flatten_keys()
-    assert np.isfinite(out["loss_q"]) and all(not torch.equal(before[k], after[k]) for k in norms)
+    assert np.isfinite(out["loss_q"]) and all(not torch.equal(b, g) for b, g in zip(before, agent.critics.gains))
 
 
-def test_more_critics_are_trained_apart_and_the_target_is_their_minimum():
+def test_more_critics_are_initialised_and_trained_apart():
+    """(That the target is their minimum is the SACLoss equivalence above, with four critics.)"""
     from dataclasses import replace
-
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from latent_mpc.config import ConfigError
     from latent_mpc.learning.sac import SACAgent
 
     sac = replace(make_config({}, train=True).sac, batch_size=16, critics=4, lr_final=1.0)
     agent = SACAgent(5, LOW, HIGH, sac, seed=0)
-    w = agent.loss.qvalue_network_params.flatten_keys()["module.0.weight"]
+    w = agent.critics.weights[0]
     assert w.shape[0] == 4 and all(not torch.equal(w[0], w[i]) for i in (1, 2, 3))  # four critics, apart
-    rng = np.random.default_rng(0)
-    agent.store(*_transitions(rng))
-    before = w.clone()
+    assert all(torch.equal(p, q) for p, q in zip(agent.critics.parameters(), agent.target.parameters()))
+    agent.store(*_transitions(np.random.default_rng(0)))
+    before = w.detach().clone()
     assert np.isfinite(agent.update(3)["loss_q"])
     assert all(not torch.equal(before[i], w[i]) for i in range(4))  # every critic learns
-    # the bootstrap is the minimum over all four target critics (minus the entropy term)
-    batch = agent.buffer.sample()
-    batch.set(("next", "observation"), agent.norm.normalize(batch["next", "observation"]))
-    torch.manual_seed(1)
-    target = agent.loss._compute_target_v2(batch.clone())
-    torch.manual_seed(1)
-    nxt = batch["next"].clone()
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        with agent.loss.actor_network_params.to_module(agent.loss.actor_network):
-            dist = agent.loss.actor_network.get_dist(nxt)
-            a = dist.rsample()
-            logp = dist.log_prob(a)
-        nxt.set("action", a)
-        qs = torch.stack([_q_with(agent, i, nxt) for i in range(4)])
-    v = qs.min(0)[0].squeeze(-1) - agent.loss._alpha * logp
-    expected = batch["next", "reward"].squeeze(-1) + agent.loss.value_estimator.gamma * v
-    assert torch.allclose(target.squeeze(-1), expected, atol=1e-5)
+    assert not torch.equal(agent.target.weights[0], w)  # the target follows slowly
     with pytest.raises(ConfigError, match="sac.critics"):
         replace(sac, critics=0)
-
-
-def _q_with(agent, i, td):
-    """Target critic ``i``'s Q(s, a) for the observation and action in ``td``."""
-    with agent.loss.target_qvalue_network_params[i].to_module(agent.loss.qvalue_network):
-        return agent.loss.qvalue_network(td.clone())["state_action_value"]
 
 
 def test_the_temperature_floor_holds_alpha_where_the_tuning_would_lower_it():
@@ -441,11 +463,11 @@ def test_the_learning_rate_decays_linearly_over_its_horizon_and_a_resume_continu
         assert a.update(2)["lr"] == pytest.approx(0.25 * sac.lr)
     # from the same state and draws, the schedule and the weights go on alike
     assert all(torch.equal(p, q) for p, q in zip(again.actor.parameters(), agent.actor.parameters()))
-    critics = agent.loss.qvalue_network_params.clone()
+    critics = [p.detach().clone() for p in agent.critics.parameters()]
     actor = [p.clone() for p in agent.actor.parameters()]
     assert agent.update(3)["lr"] == 0.0  # past its horizon the rate holds at lr * lr_final: here nothing moves
     assert all(torch.equal(p, q) for p, q in zip(actor, agent.actor.parameters()))
-    assert (critics == agent.loss.qvalue_network_params).all()
+    assert all(torch.equal(p, q) for p, q in zip(critics, agent.critics.parameters()))
 
 
 def test_a_run_decays_its_learning_rate_over_the_gradient_steps_of_its_budget(tmp_path):
