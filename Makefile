@@ -35,7 +35,8 @@ docs: setup
 
 # Rebuild the committed ring nets in sumo_nets/ from their node/edge XML (netconvert from the wheel).
 nets: setup
-	$(BIN)/python -c "from latent_mpc.config import RoadConfig; from latent_mpc.sim.network import build_ring; print(build_ring(RoadConfig()))"
+	$(BIN)/python -c "from latent_mpc.config import RoadConfig, make_config as m; from latent_mpc.sim.network import build_ring, build_course; \
+		print(build_ring(RoadConfig())); print(build_course('winding', m({'env.scenario': 'winding'}).env.road))"
 
 # A quick look: two keep-lane episodes, rendered to a GIF and a key-frame sheet.
 demo: setup

@@ -149,6 +149,14 @@ def _cmd_export(ns: argparse.Namespace) -> None:
     print(f"wrote {export(ns.policy, ns.out, ns.method, _config(ns))}")
 
 
+def _cmd_scenarios(ns: argparse.Namespace) -> None:
+    from latent_mpc.config import load_scenario, scenario_names
+
+    for name in scenario_names():
+        print(f"{name:<12} {load_scenario(name).description}")
+    print("(--scenario NAME on any command, or --scenario path/to/file.json: docs/extending.md)")
+
+
 def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per method (default eval.trials = 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 (default eval.seed)")
@@ -242,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--which", choices=("policy", "best_policy"), default="policy",
                     help="the final policy or the best periodic-evaluation policy")
     sh.set_defaults(func=_cmd_ship)
+
+    sc = sub.add_parser("scenarios", allow_abbrev=False, help="list the shipped scenarios (--scenario NAME)")
+    sc.set_defaults(func=_cmd_scenarios)
     return p
 
 

@@ -15,6 +15,7 @@ import math
 import typing
 from dataclasses import dataclass, field
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, Literal
 
 
@@ -289,6 +290,9 @@ class EnvConfig:
     """Everything the driving environment needs; ``step_s`` is the one step length of the platform."""
 
     step_s: float = F(0.1, "simulation and MPC step d_t [s]")
+    scenario: str = F("ring", "the road and its episodes: a scenario of sumo_nets/scenarios/ by name ('python -m "
+                              "latent_mpc scenarios' lists them) or the path of a scenario file (docs/extending.md); "
+                              "its settings apply where the command line gives none")
     road: RoadConfig = field(default_factory=RoadConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)
     lidar: LidarConfig = field(default_factory=LidarConfig)
@@ -657,10 +661,79 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
             "train.eval_episodes": 50 if ours else 20}
 
 
+#: The shipped scenarios, one JSON file each.
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "sumo_nets" / "scenarios"
+_SCENARIO_KEYS = ("description", "course", "net", "config")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A road and its episodes as data (a JSON file): a one-line ``description``; the road, either the ring
+    built from ``road.*`` (neither key), a ``course`` (the first half of a closed, point-symmetric course
+    as [length m, curvature 1/m] pieces, ``sim.network.course_points``) or a user's ``net`` (a .net.xml of
+    one closed loop of edges, relative to the file); and ``config``, dotted settings (``env.episode.
+    goal_distance_m``, ...) applied where the command line gives none."""
+
+    name: str
+    path: Path
+    description: str
+    course: tuple[tuple[float, float], ...]
+    values: Mapping[str, Any]
+
+
+def scenario_names() -> list[str]:
+    """The shipped scenarios' names, sorted."""
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.json"))
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """The scenario called ``name_or_path`` in :data:`SCENARIOS_DIR`, or in the file at that path; a
+    ConfigError naming the file and the key when it is missing or malformed (before any SUMO runs)."""
+    import json
+
+    path = Path(name_or_path) if name_or_path.endswith(".json") else SCENARIOS_DIR / f"{name_or_path}.json"
+    where = f"scenario {name_or_path!r} ({path})"
+    if not path.is_file():
+        raise ConfigError(f"scenario: {where} does not exist; shipped: {', '.join(scenario_names())}")
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as exc:
+        raise ConfigError(f"scenario: {where} is not valid JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"scenario: {where} must hold a JSON object")
+    unknown = sorted(set(data) - set(_SCENARIO_KEYS))
+    _check(not unknown, f"scenario.{unknown[0] if unknown else ''}", f"unknown key in {where} (known: "
+           f"{', '.join(_SCENARIO_KEYS)})", unknown)
+    _check(isinstance(data.get("description"), str) and data["description"].strip() != "", "scenario.description",
+           f"{where} needs a one-line description", data.get("description"))
+    values = data.get("config", {})
+    _check(isinstance(values, dict) and all(isinstance(k, str) for k in values), "scenario.config",
+           f"{where}: must map dotted config paths to values", values)
+    _check("env.scenario" not in values, "scenario.config", f"{where} cannot name another scenario", values)
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    course = data.get("course", [])
+    _check(isinstance(course, list) and all(isinstance(p, list) and len(p) == 2 and p[0] > 0 for p in course),
+           "scenario.course", f"{where}: a list of [length m > 0, curvature 1/m] pieces", course)
+    course = tuple((float(a), float(b)) for a, b in course)
+    if course:
+        turn = sum(a * b for a, b in course)
+        _check(abs(turn - math.pi) < 1e-3, "scenario.course", f"{where}: its first half must turn by 180 deg",
+               math.degrees(turn))
+        values = {"env.road.circumference_m": 2 * sum(a for a, _ in course), **values}
+    if "net" in data:
+        _check(not course, "scenario.net", f"{where}: a course or a net, not both", data["net"])
+        net = (path.parent / str(data["net"])).resolve()
+        _check(net.is_file(), "scenario.net", f"{where}: the net file does not exist", str(net))
+        values = {**values, "env.road.net_file": str(net)}
+    return Scenario(path.stem, path, data["description"].strip(), course, values)
+
+
 def make_config(given: Mapping[str, Any], defaults: Mapping[str, Any] | None = None, train: bool = False) -> Config:
-    """The one place a configuration is made: dotted ``given`` values over a command's ``defaults`` and,
-    for a training run (``train``), over its method's :func:`training_preset`; ConfigError otherwise."""
-    values = {**(defaults or {}), **given}
+    """The one place a configuration is made: dotted ``given`` values over the scenario's settings (of
+    ``env.scenario``), over a command's ``defaults`` and, for a training run (``train``), over its method's
+    :func:`training_preset`; ConfigError otherwise."""
+    chosen = given.get("env.scenario", (defaults or {}).get("env.scenario", EnvConfig.scenario))
+    values = {**(defaults or {}), **load_scenario(chosen).values, **given}
     if train:
         values = {**training_preset(values.get("train.method", TrainConfig.method), values), **values}
     return build(Config, values)

@@ -108,9 +108,9 @@ def test_footprint_extent():
 def test_the_scalar_projection_gives_the_same_bits_as_the_array_one():
     from latent_mpc.config import RoadConfig
     from latent_mpc.sim.geometry import to_frenet_point
-    from latent_mpc.sim.network import load_road, ring_net
+    from latent_mpc.sim.network import load_road, road_net
 
-    line = load_road(ring_net(RoadConfig())).centerline
+    line = load_road(road_net(RoadConfig())).centerline
     rng = np.random.default_rng(1)
     edge_cases = 0
     for _ in range(3000):

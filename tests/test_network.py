@@ -4,7 +4,7 @@ import pytest
 
 from latent_mpc.config import EnvConfig, RoadConfig
 from latent_mpc.sim import NetError, RingRoadEnv
-from latent_mpc.sim.network import build_ring, load_road, preflight, ring_net
+from latent_mpc.sim.network import build_ring, load_road, preflight, road_net
 
 
 def test_build_is_reproducible_and_matches_config(tmp_path):
@@ -19,13 +19,13 @@ def test_build_is_reproducible_and_matches_config(tmp_path):
 
 
 def test_committed_default_net_is_what_make_nets_builds(tmp_path):
-    committed = ring_net(RoadConfig())
+    committed = road_net(RoadConfig())
     rebuilt = build_ring(RoadConfig(), tmp_path)
     assert committed.read_bytes() == rebuilt.read_bytes()
 
 
 def test_truncated_net_is_a_clear_error_not_a_segfault(tmp_path):
-    good = ring_net(RoadConfig())
+    good = road_net(RoadConfig())
     bad = tmp_path / "truncated.net.xml"
     bad.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
     with pytest.raises(NetError, match="truncated.net.xml"):
@@ -34,9 +34,9 @@ def test_truncated_net_is_a_clear_error_not_a_segfault(tmp_path):
         preflight(bad)
 
 
-def test_missing_and_non_ring_nets(tmp_path):
+def test_missing_and_non_road_nets(tmp_path):
     with pytest.raises(NetError, match="does not exist"):
-        ring_net(RoadConfig(net_file=str(tmp_path / "nope.net.xml")))
+        road_net(RoadConfig(net_file=str(tmp_path / "nope.net.xml")))
     (tmp_path / "l.nod.xml").write_text('<nodes><node id="a" x="0" y="0"/><node id="b" x="100" y="0"/></nodes>')
     (tmp_path / "l.edg.xml").write_text('<edges><edge id="ab" from="a" to="b" numLanes="2"/></edges>')
     import subprocess

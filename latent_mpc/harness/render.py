@@ -23,7 +23,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 from latent_mpc.config import LidarConfig, RoadConfig  # noqa: E402
 from latent_mpc.sim.geometry import box_corners  # noqa: E402
 from latent_mpc.sim.lidar import beam_angles  # noqa: E402
-from latent_mpc.sim.network import Road, load_road, ring_net  # noqa: E402
+from latent_mpc.sim.network import Road, load_road, road_net  # noqa: E402
 
 COLORS = {"ego": "#d62728", "passenger": "#2ca02c", "van": "#17becf", "motorcycle": "#ff7f0e",
           "bicycle": "#9467bd"}
@@ -54,7 +54,7 @@ class EpisodeLog:
             raise RenderError(f"episode {episode} is not in {run}/steps.parquet "
                               f"(episodes: {sorted(steps.episode.unique().tolist())[:20]})")
         cfg = json.loads((run / "config.json").read_text())["env"]
-        self.road = load_road(ring_net(RoadConfig(**{k: v for k, v in cfg["road"].items()})))
+        self.road = load_road(road_net(RoadConfig(**cfg["road"]), cfg.get("scenario", "ring")))
         lid = cfg["lidar"]
         self.beams = beam_angles(LidarConfig(**lid))
         self.range_m = lid["range_m"]

@@ -15,7 +15,7 @@ from latent_mpc.config import REASONS, EnvConfig, participant_types  # noqa: F40
 from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
                                      to_frenet, to_frenet_point, to_global)
 from latent_mpc.sim.lidar import Lidar, range_rate
-from latent_mpc.sim.network import load_road, preflight, ring_net
+from latent_mpc.sim.network import check_road, load_road, preflight, road_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
 from latent_mpc.sim.traffic import TrafficError, sample_spawns
 from latent_mpc.sim.vehicle import bicycle_step, effective_control
@@ -70,9 +70,10 @@ class RingRoadEnv(gym.Env):
         self.cfg = cfg = cfg or EnvConfig()
         self.oracle = oracle
         self.types = participant_types(cfg.traffic)
-        net = ring_net(cfg.road)
+        net = road_net(cfg.road, cfg.scenario)
         preflight(net)
         self.road = load_road(net)
+        check_road(self.road, cfg.road)  # before SUMO starts
         self._tmp = tempfile.TemporaryDirectory(prefix="latent_mpc_")
         top_speed = max([t.max_speed_mps for t in self.types] + [1.0]) * cfg.traffic.speed_scale * 1.3
         repeats = math.ceil(cfg.episode.max_steps * cfg.step_s * top_speed / self.road.centerline.length_m) + 2

@@ -14,10 +14,11 @@ import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from latent_mpc.config import RoadConfig
+from latent_mpc.config import RoadConfig, load_scenario
 from latent_mpc.sim.geometry import Polyline
 
 NETS_DIR = Path(__file__).resolve().parents[2] / "sumo_nets"
@@ -55,22 +56,55 @@ def ring_stem(road: RoadConfig) -> str:
 def write_ring_xml(road: RoadConfig, out_dir: Path) -> tuple[Path, Path]:
     """Plain node and edge XML of a counter-clockwise ring centred at the origin."""
     radius = road.circumference_m / (2.0 * math.pi)
-    stem = str(out_dir / ring_stem(road))
-    nod = ET.Element("nodes")
-    for k in range(EDGE_COUNT):
-        a = 2.0 * math.pi * k / EDGE_COUNT
-        ET.SubElement(nod, "node", id=f"n{k}", x=f"{radius * math.cos(a):.6f}", y=f"{radius * math.sin(a):.6f}",
-                      type="priority")
-    edg = ET.Element("edges")
     pieces = max(2, round(road.circumference_m / EDGE_COUNT / road.arc_resolution_m))
-    for k in range(EDGE_COUNT):
-        a0 = 2.0 * math.pi * k / EDGE_COUNT
-        ang = a0 + np.linspace(0.0, 2.0 * math.pi / EDGE_COUNT, pieces + 1)
-        shape = " ".join(f"{radius * math.cos(t):.6f},{radius * math.sin(t):.6f}" for t in ang)
-        ET.SubElement(edg, "edge", id=f"e{k}", attrib={"from": f"n{k}", "to": f"n{(k + 1) % EDGE_COUNT}"},
+    arcs = [2.0 * math.pi * k / EDGE_COUNT + np.linspace(0.0, 2.0 * math.pi / EDGE_COUNT, pieces + 1)
+            for k in range(EDGE_COUNT)]
+    return _write_plain_xml(out_dir / ring_stem(road), [radius * np.stack([np.cos(a), np.sin(a)], 1) for a in arcs],
+                            road)
+
+
+def course_points(half: Sequence[tuple[float, float]], step_m: float) -> np.ndarray:
+    """Vertices of a closed course [m]: its first half as pieces (length [m], curvature [1/m]; > 0 turns
+    left) from the origin heading east, then the same half turned by 180 deg about the midpoint of its
+    ends, which closes any first half that turns by pi (the course is point-symmetric)."""
+    turn = sum(length * k for length, k in half)
+    if not math.isclose(turn, math.pi, abs_tol=1e-3):
+        raise NetError(f"scenario course: its first half turns by {math.degrees(turn):.3f} deg, not 180")
+    pts, heading = [np.zeros(2)], 0.0
+    for length, k in half:
+        n = max(1, math.ceil(length / step_m))
+        for _ in range(n):
+            ds = length / n
+            mid = heading + 0.5 * k * ds  # exact for arcs: the chord's direction is the mean heading
+            chord = ds if k == 0 else 2.0 * math.sin(0.5 * k * ds) / k
+            pts.append(pts[-1] + chord * np.array([math.cos(mid), math.sin(mid)]))
+            heading += k * ds
+    first = np.array(pts)
+    centre = 0.5 * (first[0] + first[-1])
+    return np.vstack([first, (2 * centre - first)[1:-1]])
+
+
+def write_course_xml(stem: str, half: Sequence[tuple[float, float]], road: RoadConfig,
+                     out_dir: Path) -> tuple[Path, Path]:
+    """Plain node and edge XML of a closed course (:func:`course_points`) split into ``EDGE_COUNT`` edges
+    of equal length, ``road.lanes`` lanes of ``road.lane_width_m``."""
+    pts = course_points(half, road.arc_resolution_m)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1))]
+    cuts = [int(np.argmin(np.abs(s - s[-1] * k / EDGE_COUNT))) for k in range(EDGE_COUNT)] + [len(pts)]
+    closed = np.vstack([pts, pts[:1]])
+    return _write_plain_xml(out_dir / stem, [closed[a:b + 1] for a, b in zip(cuts[:-1], cuts[1:])], road)
+
+
+def _write_plain_xml(stem: Path, pieces: list[np.ndarray], road: RoadConfig) -> tuple[Path, Path]:
+    """Node/edge XML of a loop of edges, edge k from node k to node k+1 along ``pieces[k]`` (its vertices)."""
+    nod, edg = ET.Element("nodes"), ET.Element("edges")
+    for k, piece in enumerate(pieces):
+        ET.SubElement(nod, "node", id=f"n{k}", x=f"{piece[0, 0]:.6f}", y=f"{piece[0, 1]:.6f}", type="priority")
+        shape = " ".join(f"{x:.6f},{y:.6f}" for x, y in piece)
+        ET.SubElement(edg, "edge", id=f"e{k}", attrib={"from": f"n{k}", "to": f"n{(k + 1) % len(pieces)}"},
                       numLanes=str(road.lanes), width=f"{road.lane_width_m}", speed="10.0", spreadType="center",
                       shape=shape)
-    nod_path, edg_path = Path(stem + ".nod.xml"), Path(stem + ".edg.xml")
+    nod_path, edg_path = Path(f"{stem}.nod.xml"), Path(f"{stem}.edg.xml")
     ET.ElementTree(nod).write(nod_path, xml_declaration=True, encoding="UTF-8")
     ET.ElementTree(edg).write(edg_path, xml_declaration=True, encoding="UTF-8")
     return nod_path, edg_path
@@ -80,7 +114,11 @@ def build_ring(road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     """Run netconvert on the ring's node/edge XML; returns the .net.xml path."""
     out_dir.mkdir(parents=True, exist_ok=True)
     nod, edg = write_ring_xml(road, out_dir)
-    net = out_dir / f"{ring_stem(road)}.net.xml"
+    return netconvert(nod, edg, out_dir / f"{ring_stem(road)}.net.xml")
+
+
+def netconvert(nod: Path, edg: Path, net: Path) -> Path:
+    """Build ``net`` from plain node/edge XML with the wheel's netconvert, byte-identically (no time stamp)."""
     cmd = [sumo_binary("netconvert"), "--node-files", str(nod), "--edge-files", str(edg), "-o", str(net),
            "--offset.disable-normalization", "true", "--no-turnarounds", "true", "--junctions.corner-detail", "0",
            "--no-warnings", "true", "--output.street-names", "false"]
@@ -93,18 +131,48 @@ def build_ring(road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     return net
 
 
-def ring_net(road: RoadConfig) -> Path:
-    """The net for this road config: ``road.net_file`` if given, else the (built on demand) ring."""
+def course_stem(name: str, road: RoadConfig) -> str:
+    """File stem of a scenario's course built with this road config, e.g. 'winding_l3_w3.5_r3'."""
+    return f"{name}_l{road.lanes}_w{road.lane_width_m:g}_r{road.arc_resolution_m:g}"
+
+
+def build_course(scenario: str, road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
+    """Plain XML and net of a scenario's course (:func:`course_points`); returns the .net.xml path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(scenario)
+    nod, edg = write_course_xml(course_stem(sc.name, road), sc.course, road, out_dir)
+    return netconvert(nod, edg, out_dir / f"{course_stem(sc.name, road)}.net.xml")
+
+
+def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
+    """The net of a road config in a scenario: ``road.net_file`` if given (a scenario's own net sets it),
+    else the scenario's course, else the ring, each from ``sumo_nets/`` when shipped there and otherwise
+    built on demand into ``sumo_nets/cache/`` (outside version control)."""
     if road.net_file:
         path = Path(road.net_file)
         if not path.exists():
             raise NetError(f"road.net_file: {path} does not exist")
         return path
-    net = NETS_DIR / f"{ring_stem(road)}.net.xml"
-    if net.exists():  # a ring shipped in sumo_nets/
+    sc = load_scenario(scenario)
+    stem, build = ((course_stem(sc.name, road), lambda d: build_course(str(sc.path), road, d)) if sc.course
+                   else (ring_stem(road), lambda d: build_ring(road, d)))
+    net = NETS_DIR / f"{stem}.net.xml"
+    if net.exists():
         return net
-    cached = NETS_DIR / "cache" / net.name  # other rings are built on demand, outside version control
-    return cached if cached.exists() else build_ring(road, cached.parent)
+    cached = NETS_DIR / "cache" / net.name
+    return cached if cached.exists() else build(cached.parent)
+
+
+def check_road(road: "Road", cfg: RoadConfig) -> None:
+    """Refuse a net whose lanes, lane width or length disagree with the configuration that sizes the
+    MPCs' bounds, the decision ranges and the traffic (NetError naming the field), before SUMO starts."""
+    for name, net_value, cfg_value, tol in (("road.lanes", road.lanes, cfg.lanes, 0.0),
+                                            ("road.lane_width_m", road.lane_width_m, cfg.lane_width_m, 1e-6),
+                                            ("road.circumference_m", road.centerline.length_m, cfg.circumference_m,
+                                             0.01 * cfg.circumference_m)):
+        if abs(net_value - cfg_value) > tol:
+            raise NetError(f"{name}: {road.net_file} has {net_value:g}, the configuration says {cfg_value:g} "
+                           "(set it to the net's)")
 
 
 def preflight(net: Path, routes: Path | None = None, timeout_s: float = 60.0) -> None:

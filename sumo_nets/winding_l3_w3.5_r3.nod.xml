@@ -1,0 +1,2 @@
+<?xml version='1.0' encoding='UTF-8'?>
+<nodes><node id="n0" x="0.000000" y="0.000000" type="priority" /><node id="n1" x="168.557522" y="0.000000" type="priority" /><node id="n2" x="208.557522" y="90.000000" type="priority" /><node id="n3" x="40.000001" y="90.000000" type="priority" /></nodes>

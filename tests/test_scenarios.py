@@ -1,0 +1,114 @@
+"""Scenarios as data: the shipped files, their nets, a user's own scenario, and what is refused before SUMO starts."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from latent_mpc.config import ConfigError, RoadConfig, load_scenario, make_config, scenario_names
+from latent_mpc.sim import NetError
+from latent_mpc.sim.controllers import KeepLane
+from latent_mpc.sim.network import NETS_DIR, build_course, course_points, load_road, netconvert, road_net
+
+
+def test_every_shipped_scenario_loads_and_the_cli_lists_it():
+    names = scenario_names()
+    assert {"ring", "winding"} <= set(names)
+    out = subprocess.run([sys.executable, "-m", "latent_mpc", "scenarios"], capture_output=True, text=True, check=True)
+    for name in names:
+        sc = load_scenario(name)
+        assert sc.description and f"{name} " in out.stdout and sc.description in out.stdout
+    assert make_config({}).env.scenario == "ring" and make_config({}).env.road == RoadConfig()  # the default is as before
+
+
+def test_the_winding_net_is_what_its_course_and_its_plain_xml_build(tmp_path):
+    """Committed: the course's plain node/edge XML and the net netconvert makes of it, byte for byte."""
+    cfg = make_config({"env.scenario": "winding"}).env
+    committed = road_net(cfg.road, "winding")
+    assert committed.parent == NETS_DIR
+    rebuilt = build_course("winding", cfg.road, tmp_path)
+    for suffix in (".nod.xml", ".edg.xml", ".net.xml"):
+        name = committed.name.replace(".net.xml", suffix)
+        assert (tmp_path / name).read_bytes() == (NETS_DIR / name).read_bytes(), name
+    stem = str(NETS_DIR / committed.name.removesuffix(".net.xml"))
+    again = netconvert(Path(stem + ".nod.xml"), Path(stem + ".edg.xml"), tmp_path / "again.net.xml")
+    assert again.read_bytes() == rebuilt.read_bytes() == committed.read_bytes()
+
+
+def test_the_winding_course_bends_both_ways_within_60_m_and_closes():
+    sc = load_scenario("winding")
+    pts = course_points(sc.course, 1.0)
+    closed = np.vstack([pts, pts[:1]])
+    assert np.linalg.norm(closed[-1] - closed[-2]) < 1.1  # the second half ends where the first began
+    d = np.diff(closed, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    curvature = np.diff(heading) / np.linalg.norm(d[1:], axis=1)
+    assert heading[-1] - heading[0] == pytest.approx(2 * np.pi, abs=0.05)  # one turn: a simple loop
+    assert curvature.max() >= 1 / 60 and curvature.min() <= -1 / 60  # left and right bends of radius <= 60 m
+    road = load_road(road_net(make_config({"env.scenario": "winding"}).env.road, "winding"))
+    assert road.lanes == 3 and road.centerline.length_m == pytest.approx(2 * sum(a for a, _ in sc.course), rel=1e-3)
+
+
+def test_keep_lane_drives_the_winding_course_on_the_road(make_env):
+    # the middle lane: KeepLane brakes for what its front beams see, and in the hairpins they see the outer
+    # boundary 1.75 m beside the outer lane
+    cfg = make_config({"env.scenario": "winding", "env.traffic.count": 0, "env.episode.start_lane": 1}).env
+    env = make_env(cfg)
+    ctrl = KeepLane(env.road, cfg.ego, cfg.lidar)
+    obs, info = env.reset(seed=3)
+    ys, vs = [], []
+    for _ in range(500):
+        obs, r, term, trunc, info = env.step(ctrl(obs, info))
+        ys.append(info["ego_frenet"][1])
+        vs.append(info["ego_frenet"][3])
+        if term or trunc:
+            break
+    assert info["reason"] == "success"  # the goal 275 m ahead, through at least one bend (a third of the course)
+    assert np.ptp(ys) < 1.0 and np.mean(vs) > 5.0  # in its lane through the bends, at speed
+
+
+def _user_scenario(tmp_path, **changes):
+    """A user's scenario file with its own net (the ring's, copied): the worked example of docs/extending.md."""
+    shutil.copy(road_net(RoadConfig()), tmp_path / "my_road.net.xml")
+    data = {"description": "my ring, shorter episodes", "net": "my_road.net.xml",
+            "config": {"env.episode.goal_distance_m": 120.0, "env.traffic.mode": "simplified"}, **changes}
+    path = tmp_path / "my_scenario.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_a_users_scenario_file_with_its_own_net_runs_an_episode(tmp_path, make_env):
+    cfg = make_config({"env.scenario": str(_user_scenario(tmp_path))})
+    assert cfg.env.episode.goal_distance_m == 120.0 and cfg.env.road.net_file.endswith("my_road.net.xml")
+    assert make_config({"env.scenario": str(_user_scenario(tmp_path)), "env.episode.goal_distance_m": 90.0}
+                       ).env.episode.goal_distance_m == 90.0  # the command line wins over the scenario
+    env = make_env(cfg.env)
+    obs, info = env.reset(seed=0)
+    assert info["x_goal_m"] - info["ego_frenet"][0] == pytest.approx(120.0) and len(env.ids) == 6
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"corse": []}, "scenario.corse"),
+    ({"description": ""}, "scenario.description"),
+    ({"net": "nope.net.xml"}, "scenario.net"),
+    ({"course": [[10.0, 0.0]]}, "scenario.course"),
+    ({"config": {"env.episode.goal_distance_m": -5.0}}, "episode.goal_distance_m"),
+    ({"config": {"env.road.lanez": 2}}, "road.lanez"),
+    ({"config": {"env.scenario": "ring"}}, "scenario.config"),
+])
+def test_a_malformed_scenario_is_refused_naming_the_field(tmp_path, changes, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        make_config({"env.scenario": str(_user_scenario(tmp_path, **changes))})
+
+
+def test_a_net_that_disagrees_with_the_configuration_is_refused_before_sumo_starts(tmp_path, make_env):
+    """(The env checks the net before it builds its SUMO: the suite's fixture sees no simulation left.)"""
+    path = _user_scenario(tmp_path, config={"env.road.lanes": 2})
+    with pytest.raises(NetError, match="road.lanes"):
+        make_env(make_config({"env.scenario": str(path)}).env)
+    with pytest.raises(ConfigError, match="scenario"):
+        make_config({"env.scenario": "no-such-scenario"})
