@@ -330,7 +330,8 @@ class DecisionRanges:
 
     x_ref_m: tuple[float, float] = F((0.0, 20.0), "x_ref, an offset added to the current x (Table II: -40, 20, "
                                                   "whose lower two thirds all mean 'stop here') [m]")
-    y_ref_m: tuple[float, float] = F((-3.5, 3.5), "y_ref, lateral reference: the outer lane centres of the ring "
+    y_ref_m: tuple[float, float] = F((-3.5, 3.5), "y_ref, lateral reference: the outer lane centres of the road (made "
+                                                  "from road.lanes and road.lane_width_m unless given) "
                                                   "(Table II: -15, 15, mostly off our 10.5 m road) [m]")
     psi_ref_rad: tuple[float, float] = F((-0.2, 0.2), "psi_ref (Table II: -pi/2, pi/2) [rad]")
     v_ref_mps: tuple[float, float] = F((0.0, 10.0), "v_ref: the ego's speed range (Table II: -10, 20) [m/s]")
@@ -734,6 +735,9 @@ def make_config(given: Mapping[str, Any], defaults: Mapping[str, Any] | None = N
     :func:`training_preset`; ConfigError otherwise."""
     chosen = given.get("env.scenario", (defaults or {}).get("env.scenario", EnvConfig.scenario))
     values = {**(defaults or {}), **load_scenario(chosen).values, **given}
+    lanes = values.get("env.road.lanes", RoadConfig.lanes)
+    width = values.get("env.road.lane_width_m", RoadConfig.lane_width_m)
+    values.setdefault("mpc.ranges.y_ref_m", (-(lanes - 1) * width / 2, (lanes - 1) * width / 2))  # outer lane centres
     if train:
         values = {**training_preset(values.get("train.method", TrainConfig.method), values), **values}
     return build(Config, values)

@@ -112,3 +112,10 @@ def test_a_net_that_disagrees_with_the_configuration_is_refused_before_sumo_star
         make_env(make_config({"env.scenario": str(path)}).env)
     with pytest.raises(ConfigError, match="scenario"):
         make_config({"env.scenario": "no-such-scenario"})
+
+
+def test_y_ref_spans_the_scenarios_outer_lane_centres_unless_given(tmp_path):
+    assert make_config({}).mpc.ranges.y_ref_m == (-3.5, 3.5)  # the ring's 3 lanes of 3.5 m, as before
+    two = _user_scenario(tmp_path, config={"env.road.lanes": 2, "env.road.lane_width_m": 3.0})
+    assert make_config({"env.scenario": str(two)}).mpc.ranges.y_ref_m == (-1.5, 1.5)
+    assert make_config({"env.scenario": str(two), "mpc.ranges.y_ref_m": (-1.0, 0.5)}).mpc.ranges.y_ref_m == (-1.0, 0.5)
