@@ -11,6 +11,7 @@ import pytest
 
 from latent_mpc.config import ConfigError, EgoConfig, MPCConfig
 from latent_mpc.control import HardMPC, MPCInputError, PlanFollower, ReferenceMPC, SoftMPC, decode_z
+from latent_mpc.control import mpc as mpc_module
 from latent_mpc.control.probe import closed_loop, safety_loop, z_sequence
 from latent_mpc.sim.geometry import boxes_overlap
 from latent_mpc.sim.vehicle import bicycle_step
@@ -308,6 +309,7 @@ def test_a_compiled_solver_plans_the_same_bits_and_is_cached(compiling):
     assert np.array_equal(_plans(m, zs), interpreted)
     (cached,) = compiling.glob("*.casadi")
     stamp = cached.stat().st_mtime_ns
+    mpc_module._BUILT.clear()  # a new process: the problem built again, its solver loaded from the cache file
     again = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
     assert again._solver.compiled is not None and cached.stat().st_mtime_ns == stamp  # loaded, not rebuilt
     # no compile lock, job or oracle left; CasADi's temporary files go to the cache's tmp/
@@ -319,6 +321,7 @@ def test_a_compiled_solver_plans_the_same_bits_and_is_cached(compiling):
     subprocess.run([sys.executable, "-c", code], cwd=work, check=True, env=dict(os.environ))
     assert list(work.iterdir()) == []  # ... leaves nothing in its working directory
     cached.write_bytes(cached.read_bytes()[:1000])
+    mpc_module._BUILT.clear()  # as a new process would: a build, not the problem this process built already
     with pytest.warns(RuntimeWarning, match="unusable"):
         broken = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
     assert broken._solver.compiled is None and not cached.exists()
@@ -365,11 +368,29 @@ def test_a_dead_compiles_lock_is_taken_over_and_a_failed_compile_is_not_retried(
     key_path.unlink()
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     key_path.with_suffix(".lock").write_text(dead.stdout.strip())
+    mpc_module._BUILT.clear()  # each build below as a new process's
     m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
     assert m._solver.compiled is not None and not key_path.with_suffix(".lock").exists()
     key_path.unlink()
     key_path.with_suffix(".failed").write_text("RuntimeError: gcc said no\n")
+    mpc_module._BUILT.clear()
     with pytest.warns(RuntimeWarning, match="failed before"):
         m = ReferenceMPC(dataclasses.replace(cfg, compile="wait"))
     assert m._solver.compiled is None and not key_path.exists()
     assert m.solve(np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2), GOAL, Z0).success
+
+
+def test_a_problem_is_built_once_per_process_and_planners_keep_their_own_warm_starts():
+    """Two planners of one problem share its functions and solver (built once) but not their state."""
+    cfg = MPCConfig(horizon=6, compile="off")
+    a, b = HardMPC(cfg), HardMPC(cfg)
+    assert a._solver is b._solver and a._f is b._f and not a._lbw.flags.writeable
+    assert HardMPC(dataclasses.replace(cfg, horizon=7))._solver is not a._solver  # another problem: its own
+    x0 = np.array([0.0, 0.0, 0.0, 3.0])
+    sol = a.solve(x0, np.zeros(2), GOAL, np.zeros((0, 6)))
+    assert sol.success and a._warm_u is not None and b._warm_u is None
+    fresh = HardMPC(dataclasses.replace(cfg, horizon=6))
+    mpc_module._BUILT.clear()
+    rebuilt = HardMPC(cfg)
+    assert rebuilt._solver is not fresh._solver
+    assert np.array_equal(rebuilt.solve(x0, np.zeros(2), GOAL, np.zeros((0, 6))).u, sol.u)  # the same problem

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from latent_mpc.config import MPCConfig
-from latent_mpc.control.functions import Bound, Solver
+from latent_mpc.control.functions import DISABLE_ENV, Bound, Solver, cache_dir
 from latent_mpc.control.model import discrete_step
 
 NX, NU = 4, 2
@@ -121,6 +122,12 @@ def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray,
     return x_ref, zc[4:] * np.array(cfg.q_x), bool(np.any(zc != z))
 
 
+#: The problems built in this process, by (variant, config, road half-width, compile switch, cache): building
+#: Hard-MPC's takes ~2 s (its SX graph, then loading its compiled solver), once per worker, not per controller.
+_BUILT: dict[tuple, dict] = {}
+_BUILT_FIELDS = ("_solver", "_f", "plugin", "_lbw", "_ubw", "_lbg", "_ubg", "_nw", "_ix", "_iu")
+
+
 class _Planner:
     """Builds the NLP once for one variant (``reference``, ``hard`` or ``soft``); solves many times.
 
@@ -140,10 +147,16 @@ class _Planner:
         self.C = cfg.safety.ego_circles
         self.v_max_mps = cfg.v_max_mps if self.variant == "reference" else cfg.ego.v_max_mps  # the cap is ours' only
         self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
-        if saved is None:
-            self._build()
-        else:
+        if saved is not None:
             self._load(Path(saved))
+        else:  # built once per process: another planner of the same problem shares its functions and solver
+            key = (self.variant, cfg, road_half_width_m, os.environ.get(DISABLE_ENV), str(cache_dir()))
+            if key not in _BUILT:
+                self._build()
+                for name in ("_lbw", "_ubw", "_lbg", "_ubg"):
+                    getattr(self, name).setflags(write=False)  # shared: a solve copies before it changes one
+                _BUILT[key] = {name: getattr(self, name) for name in _BUILT_FIELDS}
+            self.__dict__.update(_BUILT[key])
         self._call = {name: Bound(f) for name, f in self._f.items()}  # the same functions, called fast (the
         # solver's: the compiled one when cached, else the interpreter's)
         self._call["solver"] = Bound(self._solver.current)
