@@ -8,6 +8,7 @@ else the real results committed under ``analysis/results/`` (``RESULTS``; what a
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -64,6 +65,53 @@ def pick(kind: str) -> Path:
     return EXAMPLES / ("compare" if kind in ("steps", "references") else kind)
 
 
+def _study_of(run: Path) -> Path | None:
+    """The condensed study holding ``run`` (``analysis.condense``: its rows are in the study's runs/evals/
+    tables/tiebreaks.csv; its folder is gone, or holds a checkpoint kept on purpose), or None for a run folder."""
+    run = Path(run)
+    return run.parent if (run.parent / "runs.csv").exists() else None
+
+
+@functools.lru_cache(maxsize=None)
+def _study_rows(study: Path, table: str) -> pd.DataFrame:
+    path = study / table
+    return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["run"])
+
+
+def _rows(run: Path, table: str) -> pd.DataFrame:
+    """A condensed run's rows of its study's ``table``, without the run column."""
+    rows = _study_rows(_study_of(run), table)
+    return rows[rows.run == Path(run).name].drop(columns="run").reset_index(drop=True)
+
+
+def _csv(run: Path, name: str) -> pd.DataFrame | None:
+    """A run's ``name`` table (evals.csv, tiebreaks.csv) from its folder or its condensed study; None if absent."""
+    if _study_of(run) is not None:
+        rows = _rows(run, name)
+        return rows.dropna(axis=1, how="all") if len(rows) else None
+    path = Path(run) / name
+    return pd.read_csv(path) if path.exists() else None
+
+
+def sidecar(run: Path, which: str) -> dict | None:
+    """The sidecar of a run's ``policy`` or ``best_policy`` (step, sha256, provenance), or None."""
+    if _study_of(run) is not None:
+        text = _rows(run, "runs.csv")[which].iloc[0]
+        return json.loads(text) if isinstance(text, str) and text else None
+    path = Path(run) / f"{which}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def table1(run: Path, which: str) -> pd.Series | None:
+    """The Table I row of a run's final (``policy``) or selected (``best_policy``) policy, or None."""
+    if _study_of(run) is not None:
+        t = _rows(run, "tables.csv")
+        t = t[t.policy == which]
+        return t.iloc[0] if len(t) else None
+    path = Path(run) / f"table1-{which}" / "table.csv"
+    return pd.read_csv(path).iloc[0] if path.exists() else None
+
+
 def train_runs(study: str = RESULTS["train"]) -> dict[str, Path]:
     """Every run of a multi-seed study by name (``ours-s0``, ``vanilla-rl-s1``, ...): the committed
     results under ``analysis/results/<study>`` (default: the recipe study; ablation studies live in
@@ -72,22 +120,28 @@ def train_runs(study: str = RESULTS["train"]) -> dict[str, Path]:
     if _examples():
         return {"ours": EXAMPLES / "train", "vanilla-rl": EXAMPLES / "train-vanilla"}
     root = RESULTS_DIR / study
+    if (root / "runs.csv").exists():  # condensed (analysis.condense)
+        return {name: root / name for name in pd.read_csv(root / "runs.csv").run}
     return {p.name: p for p in sorted(root.iterdir()) if (p / "metrics.csv").exists()} if root.exists() else {}
 
 
 def config(run: Path) -> dict:
     """The resolved configuration of a run."""
+    if _study_of(run) is not None:
+        return json.loads(_rows(run, "runs.csv").config.iloc[0])
     return json.loads((Path(run) / "config.json").read_text())
 
 
 def train_metrics(run: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(per-episode metrics, periodic evaluations) of a training run, with rolling rates added."""
-    m = pd.read_csv(Path(run) / "metrics.csv")
+    """(per-episode metrics, periodic evaluations) of a training run, with rolling rates added; a condensed
+    run's per-episode metrics left the tree (empty; git keeps them)."""
+    path = Path(run) / "metrics.csv"
+    m = pd.read_csv(path) if path.exists() else pd.DataFrame()
     for k in ("success", "collision", "timeout", "off_road"):
-        m[f"{k}_rate_rolling"] = m[k].astype(float).rolling(20, min_periods=1).mean()
-    ev_path = Path(run) / "evals.csv"
-    ev = pd.read_csv(ev_path) if ev_path.exists() else pd.DataFrame()
-    return m, ev
+        if k in m:
+            m[f"{k}_rate_rolling"] = m[k].astype(float).rolling(20, min_periods=1).mean()
+    ev = _csv(run, "evals.csv")
+    return m, pd.DataFrame() if ev is None else ev
 
 
 def plot_validation(ax, study: dict[str, Path], fmt: str = "o-", suffix: str | None = "", **style) -> None:
@@ -105,9 +159,8 @@ def policy_steps(run: Path, ev: pd.DataFrame | None = None) -> tuple[int, int]:
     when given), the last and the first best validation, for runs without sidecars (the CI examples)."""
     ev = train_metrics(run)[1] if ev is None else ev
     fallback = {"policy": int(ev.step.iloc[-1]), "best_policy": int(ev.step[ev.success_rate.idxmax()])}
-    side = {w: Path(run) / f"{w}.json" for w in fallback}
-    return tuple(int(json.loads(side[w].read_text())["step"]) if side[w].exists() else fallback[w]
-                 for w in ("policy", "best_policy"))
+    side = {w: sidecar(run, w) for w in fallback}
+    return tuple(int(side[w]["step"]) if side[w] else fallback[w] for w in ("policy", "best_policy"))
 
 
 def finalist_pick(run: Path, margin: float = 0.0) -> int:
@@ -124,7 +177,7 @@ def finalist_pick(run: Path, margin: float = 0.0) -> int:
     steps = [int(st) for st, r in zip(ev.step, ev.success_rate) if is_finalist(r, peak, margin)]
     if len(steps) <= 1:  # one finalist, or none (every validation at 0 %: best_policy is the first)
         return steps[0] if steps else int(ev.step.iloc[0])
-    ties = pd.read_csv(Path(run) / "tiebreaks.csv")
+    ties = _csv(run, "tiebreaks.csv")
     ties = ties[ties["round"] == ties["round"].max()].set_index("step").loc[steps]  # the run's last tie-break
     return steps[tiebreak_winner(list(ties.success_rate))]  # steps are in order
 
@@ -148,12 +201,11 @@ def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:
                        peak_pct=100 * ev.success_rate.max(),
                        best_episodes=size.get(best_step, np.nan), final_step=final_step,
                        final_pct=100 * ev.success_rate.iloc[-1], final_episodes=size.iloc[-1])
-        for which, sub in (("final", "table1-policy"), ("selected", "table1-best_policy")):
-            t = path / sub / "table.csv"
-            if which == "selected" and not t.exists() and len(ev) and row["best_step"] == row["final_step"]:
-                t = path / "table1-policy" / "table.csv"
-            if t.exists():
-                r = pd.read_csv(t).iloc[0]
+        for which, side in (("final", "policy"), ("selected", "best_policy")):
+            r = table1(path, side)
+            if which == "selected" and r is None and len(ev) and row["best_step"] == row["final_step"]:
+                r = table1(path, "policy")
+            if r is not None:
                 row.update({f"table1_{which}_{k}": r[k] for k in ("success_pct", "collision_pct", "timeout_pct",
                                                                  "mean_speed_mps", "converged_pct")})
         rows.append(row)
@@ -189,9 +241,8 @@ def validation_vs_table1(method: str = "ours", episodes: int | None = 20) -> pd.
                     continue
                 if episodes is not None and size != episodes:
                     continue
-                sidecar = paths[r.run] / f"{side}.json"
-                sha = json.loads(sidecar.read_text()).get("sha256") if sidecar.exists() else None
-                key = sha or str(sidecar)
+                sha = (sidecar(paths[r.run], side) or {}).get("sha256")
+                key = sha or f"{paths[r.run]}/{side}"
                 if key in seen:
                     continue
                 seen.add(key)

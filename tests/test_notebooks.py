@@ -130,7 +130,7 @@ def test_finalist_pick_repeats_the_committed_runs_own_selection(monkeypatch):
             if names is not None and name not in names:
                 continue
             margin = runs.config(run)["train"].get("finalist_margin", 0.0)
-            best = json.loads((run / "best_policy.json").read_text())["step"]
+            best = runs.sidecar(run, "best_policy")["step"]
             assert runs.finalist_pick(run, margin) == best, name
             ev = runs.train_metrics(run)[1].set_index("step")
             assert ev.success_rate[runs.finalist_pick(run, 0.0)] == ev.success_rate.max(), name
@@ -229,3 +229,34 @@ def test_the_ship_rule_ships_the_best_validated_policy_that_uses_its_references(
     assert tuple(ship_rule.winner(df)[["run", "which"]]) == ("s18", "policy")
     with pytest.raises(SystemExit, match="share the best validation"):
         ship_rule.winner(df.assign(validation_pct=[98.0, 92.0, 96.0, 92.0]))
+
+
+def test_a_condensed_study_reads_as_its_run_folders(tmp_path, monkeypatch):
+    """analysis.condense: the recipe study (still in folders) condensed into its four tables gives the
+    notebooks the same summaries, curves, configurations, selections and bar checks as its run folders."""
+    import shutil
+
+    import pandas as pd
+
+    from analysis import runs
+    from analysis.condense import condense
+
+    monkeypatch.delenv("LATENT_MPC_EXAMPLES", raising=False)
+    study = runs.RESULTS["train"]
+    folders = runs.train_runs(study)
+    copy = tmp_path / "results"
+    shutil.copytree(runs.RESULTS_DIR / study, copy / "s")
+    for run in condense(copy / "s"):
+        shutil.rmtree(run)
+    assert sorted(p.name for p in (copy / "s").iterdir()) == ["evals.csv", "runs.csv", "tables.csv", "tiebreaks.csv"]
+    monkeypatch.setattr(runs, "RESULTS_DIR", copy)
+    condensed = runs.train_runs("s")
+    assert list(condensed) == list(folders) and not any(p.exists() for p in condensed.values())  # folders gone
+    after = runs.study_summary("s")
+    monkeypatch.setattr(runs, "RESULTS_DIR", runs.REPO / "analysis" / "results")
+    pd.testing.assert_frame_equal(runs.study_summary(study), after)
+    for name in folders:
+        assert runs.config(condensed[name]) == runs.config(folders[name])
+        assert runs.policy_steps(condensed[name]) == runs.policy_steps(folders[name])
+        assert runs.sidecar(condensed[name], "policy") == runs.sidecar(folders[name], "policy")
+        pd.testing.assert_frame_equal(runs.train_metrics(condensed[name])[1], runs.train_metrics(folders[name])[1])

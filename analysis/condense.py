@@ -1,0 +1,71 @@
+"""Condense a committed training study (a folder of ``<method>-s<seed>`` run folders) into four study-level
+tables that ``analysis.runs`` reads in place of the run folders:
+
+- ``runs.csv``: one row per run: its command, revision, machine, start, resolved configuration (JSON) and
+  the sidecars of its final and selected policies (JSON: step, sha256, provenance);
+- ``evals.csv``: every run's validations, a ``run`` column first;
+- ``tables.csv``: every Table I evaluation of a run's final (``policy``) and selected (``best_policy``)
+  policy, with the evaluation's command, revision and the sha256 of the policy it read;
+- ``tiebreaks.csv``: every run's end-of-run tie-break rounds (absent when no run had one).
+
+Per-episode training logs (``metrics.csv``) and per-trial outcomes (``episodes.csv``) leave the tree: git keeps
+them at the commit docs/reproducibility.md names. Run: ``python -m analysis.condense analysis/results/ablations/S``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+TABLES = {"table1-policy": "policy", "table1-best_policy": "best_policy"}
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def condense(study: Path) -> list[Path]:
+    """Write the four tables of ``study`` and return the run folders they replace (to be removed)."""
+    runs = sorted(p for p in study.iterdir() if p.is_dir() and (p / "evals.csv").exists())
+    if not runs:
+        raise ValueError(f"{study}: no training run folders (with evals.csv)")
+    rows, evals, tables, ties = [], [], [], []
+    for run in runs:
+        info = _json(run / "run.json")
+        rows.append({"run": run.name, "method": info.get("method", run.name.rsplit("-s", 1)[0]),
+                     "seed": info.get("seed"), "git_revision": info.get("git_revision"),
+                     "started_utc": info.get("started_utc"), "platform": info.get("platform"),
+                     "machine": json.dumps(info.get("machine"), sort_keys=True) if "machine" in info else "",
+                     "command": json.dumps(info.get("command")), "config": json.dumps(_json(run / "config.json"), sort_keys=True),
+                     **{w: json.dumps(_json(run / f"{w}.json"), sort_keys=True) if (run / f"{w}.json").exists()
+                        else "" for w in TABLES.values()}})
+        evals.append(pd.read_csv(run / "evals.csv").assign(run=run.name))
+        if (run / "tiebreaks.csv").exists():
+            ties.append(pd.read_csv(run / "tiebreaks.csv").assign(run=run.name))
+        for sub, which in TABLES.items():
+            if (run / sub / "table.csv").exists():
+                t_info = _json(run / sub / "run.json")
+                tables.append(pd.read_csv(run / sub / "table.csv").assign(
+                    run=run.name, policy=which, git_revision=t_info.get("git_revision"),
+                    command=json.dumps(t_info.get("command")), policies=json.dumps(t_info.get("policies", {}), sort_keys=True),
+                    policy_sha256=json.dumps(t_info.get("policy_sha256", {}), sort_keys=True)))
+    pd.DataFrame(rows).to_csv(study / "runs.csv", index=False)
+    _first(pd.concat(evals, ignore_index=True), "run").to_csv(study / "evals.csv", index=False)
+    if tables:
+        _first(pd.concat(tables, ignore_index=True), "run", "policy").to_csv(study / "tables.csv", index=False)
+    if ties:
+        _first(pd.concat(ties, ignore_index=True), "run").to_csv(study / "tiebreaks.csv", index=False)
+    return runs
+
+
+def _first(df: pd.DataFrame, *cols: str) -> pd.DataFrame:
+    return df[[*cols, *(c for c in df.columns if c not in cols)]]
+
+
+if __name__ == "__main__":
+    for arg in sys.argv[1:]:
+        for run in condense(Path(arg)):
+            print(run)
