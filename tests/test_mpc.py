@@ -394,3 +394,27 @@ def test_a_problem_is_built_once_per_process_and_planners_keep_their_own_warm_st
     rebuilt = HardMPC(cfg)
     assert rebuilt._solver is not fresh._solver
     assert np.array_equal(rebuilt.solve(x0, np.zeros(2), GOAL, np.zeros((0, 6))).u, sol.u)  # the same problem
+
+
+def test_the_guarded_mpc_keeps_clear_of_a_supplied_obstacle_that_ours_drives_into():
+    """GuardedMPC (ours-plus's problem): ours' reference term plus Soft-MPC's penalised clearance. With
+    z asking to keep the lane at speed towards a slow car 15 m ahead, ours' plan closes on it and the
+    guarded plan keeps out of the clearance ellipse; with no obstacle it plans as ours does."""
+    from latent_mpc.control import GuardedMPC
+
+    cfg = MPCConfig(compile="off")
+    ref, guarded = ReferenceMPC(cfg), GuardedMPC(cfg)
+    x0, u0 = np.array([0.0, 0.0, 0.0, 8.0]), np.zeros(2)
+    z = np.array([10.0, 0.0, 0.0, 8.0, 5.0, 5.0, 0.0, 5.0])  # track the lane centre at 8 m/s
+    car = np.array([[15.0, 0.0, 0.0, 2.0, 4.5, 1.8]])  # x, y, psi, v, length, width: 2 m/s
+    free = guarded.solve(x0, u0, GOAL, z, np.zeros((0, 6)))
+    base = ref.solve(x0, u0, GOAL, z)
+    assert free.success and base.success and np.abs(free.x - base.x).max() < 0.05  # no obstacle: ours' plan
+    sol = guarded.solve(x0, u0, GOAL, z, car)
+    assert sol.success
+    t = np.arange(len(sol.x)) * cfg.dt_s
+    gap_ours = base.x[:, 0] - (car[0, 0] + car[0, 3] * t)  # ego centre to the car's centre along x
+    gap_guarded = sol.x[:, 0] - (car[0, 0] + car[0, 3] * t)
+    same_lane = lambda x: np.abs(x[:, 1]) < 1.8  # noqa: E731
+    assert np.any((np.abs(gap_ours) < 4.5) & same_lane(base.x))  # ours drives through the car's place
+    assert not np.any((np.abs(gap_guarded) < 4.5) & same_lane(sol.x))  # guarded: behind it or beside it

@@ -66,6 +66,10 @@ class Preset:
     mu_init: float  # initial barrier parameter (IPOPT's and fatrop's default: 0.1)
 
 
+#: The variants with ours' learned reference term (fatrop starts them at a barrier of 1e-3).
+REFERENCE_VARIANTS = ("reference", "guarded")
+
+
 def preset(cfg: MPCConfig, variant: str = "reference") -> Preset:
     """The solver settings behind ``cfg.solver`` for one problem variant (``cfg.tol``/``cfg.max_iter``/
     ``cfg.mu_init`` override when > 0)."""
@@ -79,7 +83,7 @@ def preset(cfg: MPCConfig, variant: str = "reference") -> Preset:
         # ours' fatrop from a primal warm start at mu_init 1e-3: a third fewer iterations than at 0.1, the
         # same optima (benchmarks/mpc_solvers.py). Hard/Soft-MPC keep 0.1: at 1e-3 Hard-MPC converged on
         # 97.7 % of Table I's steps against 98.95 % (docs/benchmarks.md); IPOPT keeps 0.1
-        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" and variant == "reference" else 0.1)
+        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" and variant in REFERENCE_VARIANTS else 0.1)
         return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du,
                       mu)
     return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0),
@@ -129,12 +133,19 @@ _BUILT_FIELDS = ("_solver", "_f", "plugin", "_lbw", "_ubw", "_lbg", "_ubg", "_nw
 
 
 class _Planner:
-    """Builds the NLP once for one variant (``reference``, ``hard`` or ``soft``); solves many times.
+    """Builds the NLP once for one variant (``reference``, ``hard``, ``soft`` or ``guarded``, each a set of
+    the traits below); solves many times.
 
     :meth:`save` serializes the built problem (its CasADi functions and bounds) and :meth:`load` solves
     it again without building it, as a deployed controller does (``latent_mpc.deploy``)."""
 
     variant = "reference"
+    #: the learned reference term (ours: its speed cap, its cold start, the cheaper start first)
+    references = True
+    #: clearance to the obstacles: "none", "hard" (>= 0) or "soft" (a penalised slack per obstacle and stage)
+    obstacles = "none"
+    #: the road bound |y| <= y_max: "none", "hard" or "soft"
+    road = "none"
     #: the built problem's CasADi functions, one serialized file each
     FUNCTIONS = ("solver", "traj", "cost", "F", "F_clip", "roll", "roll_clip", "cold")
 
@@ -143,9 +154,9 @@ class _Planner:
         self.pre = preset(cfg, self.variant)
         self.N = cfg.horizon
         self.half_width_m = road_half_width_m
-        self.M = cfg.safety.max_obstacles if self.variant != "reference" else 0
+        self.M = cfg.safety.max_obstacles if self.obstacles != "none" else 0
         self.C = cfg.safety.ego_circles
-        self.v_max_mps = cfg.v_max_mps if self.variant == "reference" else cfg.ego.v_max_mps  # the cap is ours' only
+        self.v_max_mps = cfg.v_max_mps if self.references else cfg.ego.v_max_mps  # the cap is ours' only
         self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
         if saved is not None:
             self._load(Path(saved))
@@ -224,12 +235,13 @@ class _Planner:
 
         U = [ca.SX.sym(f"u{k}", NU) for k in range(N)]
         X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)] if multiple else [p_x0]
-        n_soft = (M + 1) if self.variant == "soft" else 0  # one slack per obstacle + one for the road, per stage
+        # one slack per obstacle (+ one for the road), per stage
+        n_soft = (M if self.obstacles == "soft" else 0) + (self.road == "soft")
         S = [ca.SX.sym(f"s{k}", n_soft) for k in range(N)] if n_soft else []
 
         inf = np.inf
         y_max = self.half_width_m - e.width_m / 2 - cfg.safety.boundary_margin_m
-        hard_y = self.variant == "hard"
+        hard_y = self.road == "hard"
         x_lb = [-inf, -y_max if hard_y else -inf, -inf, e.v_min_mps]
         x_ub = [inf, y_max if hard_y else inf, inf, self.v_max_mps]
         u_lb, u_ub = [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad]
@@ -273,7 +285,7 @@ class _Planner:
             dx = X[k] - p_goal
             du = U[k] - (p_u0 if k == 0 else U[k - 1])
             cost += ca.bilin(Qx, dx, dx) + ca.bilin(Qu, U[k], U[k]) + ca.bilin(Qdu, du, du)
-            if self.variant == "reference":
+            if self.references:
                 cost += ca.dot(p_qref, (X[k] - p_ref) ** 2)
             if n_soft:
                 cost += cfg.safety.soft_weight * ca.sumsqr(S[k]) + cfg.safety.soft_l1_weight * ca.sum1(S[k])
@@ -319,8 +331,8 @@ class _Planner:
         """
         e, N = self.cfg.ego, self.N
         x0, target = ca.SX.sym("x0", NX), ca.SX.sym("target", NX)
-        if self.variant != "reference":
-            return ca.Function("cold", [x0, target], [ca.repmat(ca.DM([[e.a_min_mps2 / 2, 0.02]]), N, 1)])
+        if not self.references:
+            return ca.Function("cold", [x0, target], [ca.repmat(ca.DM([_brake_start(e)]), N, 1)])
         x = ca.SX.sym("x", NX)
         a = ca.fmin(ca.fmax(target[3] - x[3], e.a_min_mps2), e.a_max_mps2)  # 1/s gain on the speed error
         heading = ca.atan2(target[1] - x[1], 1.5 * ca.fmax(x[3], 1.0))  # aim 1.5 s ahead at the target y
@@ -332,7 +344,7 @@ class _Planner:
 
     def _safety(self, xk, k: int, p_obs, sk, y_max: float):
         """Rows of g for stage k: obstacle clearance (hard: >= 0; soft: + slack >= 0) and soft road bounds."""
-        if self.variant == "reference":
+        if self.obstacles == "none" and self.road != "soft":
             return [], [], []
         cfg, e = self.cfg, self.cfg.ego
         rows, lo, hi = [], [], []
@@ -348,10 +360,10 @@ class _Planner:
                 # the squared form, with bounded gradients; an unused slot is the constant row 1 >= 0
                 dist = ca.sqrt(((cx - ox) / p_obs[4, i]) ** 2 + ((cy - oy) / p_obs[5, i]) ** 2 + 1e-9)
                 h = p_obs[6, i] * (dist - 1.0) + (1.0 - p_obs[6, i])
-                rows.append(h + sk[i] if sk is not None else h)
+                rows.append(h + sk[i] if self.obstacles == "soft" else h)
                 lo.append(0.0)
                 hi.append(np.inf)
-        if sk is not None:  # soft road boundary |y| <= y_max + s
+        if self.road == "soft":  # soft road boundary |y| <= y_max + s
             rows += [y_max + sk[self.M] - xk[1], y_max + sk[self.M] + xk[1]]
             lo += [0.0, 0.0]
             hi += [np.inf, np.inf]
@@ -417,13 +429,16 @@ class _Planner:
 
     def _starts(self, x0r, p, x_goal_r, ref, qr) -> list[tuple[float, np.ndarray]]:
         """(objective, initial guess) pairs in the order they are tried: the shifted previous plan and the
-        cold start, the cheaper first for ours; Hard/Soft-MPC try the previous plan first (their
-        objective ignores the clearance it keeps)."""
+        cold start, the cheaper first for ours (and for the guarded problem, Hard/Soft-MPC's braking start
+        too); Hard/Soft-MPC try the previous plan first (their objective ignores the clearance it keeps)."""
         guesses = [self._guess(x0r, self._cold_controls(x0r, x_goal_r, ref, qr))]
+        if self.references and self.obstacles != "none":  # guarded: ours' start may head into an obstacle
+            e = self.cfg.ego  # then Hard/Soft-MPC's (brake, steering slightly left) is tried as well
+            guesses.append(self._guess(x0r, np.tile(_brake_start(e), (self.N, 1))))
         if self._warm_u is not None and self.pre.warm_start:
             guesses.insert(0, self._guess(x0r, np.vstack([self._warm_u[1:], self._warm_u[-1:]])))
         starts = [(self._call["cost"](w0, p)[0], w0) for w0 in guesses]
-        return sorted(starts, key=lambda s: s[0]) if self.variant == "reference" else starts
+        return sorted(starts, key=lambda s: s[0]) if self.references else starts
 
     def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False) -> MPCSolution:
         e = self.cfg.ego
@@ -516,7 +531,7 @@ class HardMPC(_Planner):
     """Hard-MPC (mpc_org): hard clearance to constant-velocity predictions of oracle participants and
     hard road bounds |y| <= half width - ego half width - margin."""
 
-    variant = "hard"
+    variant, references, obstacles, road = "hard", False, "hard", "hard"
 
     def solve(self, x0, u_prev, x_goal, obstacles) -> MPCSolution:
         """Plan from x0 around ``obstacles`` (K, 6): x, y, psi, v, length, width in the centerline frame."""
@@ -526,7 +541,27 @@ class HardMPC(_Planner):
 class SoftMPC(HardMPC):
     """Soft-MPC: Hard-MPC's constraints as slacks with quadratic + linear penalties in the cost."""
 
-    variant = "soft"
+    variant, obstacles, road = "soft", "soft", "soft"
+
+
+class GuardedMPC(_Planner):
+    """Ours' problem with Soft-MPC's clearance kept to obstacles the caller supplies (``ours-plus``: the
+    lidar's, ``sim.perception``), predicted at constant velocity: the learned reference chooses the
+    manoeuvre, the penalised slacks keep it clear; no road bound (as ours). ``solve(x0, u_prev, x_goal, z,
+    obstacles)``."""
+
+    variant, obstacles = "guarded", "soft"
+
+    def solve(self, x0, u_prev, x_goal, z, obstacles) -> MPCSolution:
+        """Plan from x0 given the previous control, the goal, raw z (Table II order) and ``obstacles`` (K, 6)."""
+        x0 = self._check("x0", x0, NX)
+        x_ref, q_ref, clipped = decode_z(z, x0, self.cfg)
+        return self._solve(x0, u_prev, x_goal, x_ref, q_ref, obstacles=obstacles, clipped=clipped)
+
+
+def _brake_start(e) -> list[float]:
+    """Hard/Soft-MPC's cold-start control (a [m/s^2], delta [rad]): half the braking, slightly left."""
+    return [e.a_min_mps2 / 2, 0.02]
 
 
 def _parse_options(text: str) -> dict:
