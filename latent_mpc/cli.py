@@ -60,7 +60,7 @@ def _cmd_rollout(ns: argparse.Namespace) -> None:
 
 
 def _policies(ns: argparse.Namespace) -> dict:
-    return {"ours": ns.policy_ours, "vanilla-rl": ns.policy_vanilla}
+    return {"ours": ns.policy_ours, "vanilla-rl": ns.policy_vanilla, "ours-plus": ns.policy_ours_plus}
 
 
 #: What the evaluating commands (compare, noise, transfer, sweep) default to: Table I's traffic.
@@ -86,7 +86,7 @@ def _cmd_compare(ns: argparse.Namespace) -> None:
 
     cfg = _eval_config(ns)
     if ns.resume:
-        _resume_check(ns, RESUME_MAY_CHANGE, ("policy_ours", "policy_vanilla"))
+        _resume_check(ns, RESUME_MAY_CHANGE, ("policy_ours", "policy_vanilla", "policy_ours_plus"))
     run = compare(cfg, ns.methods.split(","), _policies(ns), ns.out, ns.resume)
     print(format_table(__import__("pandas").read_csv(run / "table.csv")))
     print(f"wrote {run}")
@@ -172,6 +172,7 @@ def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
         p.add_argument("--policy-ours", default=None, help="policy file of ours, or an export directory (python -m "
                        "latent_mpc export) whose controller then drives (default policies/ours.pt)")
         p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
+        p.add_argument("--policy-ours-plus", default=None, help="policy of ours-plus (default policies/ours-plus.pt)")
     p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="shortcut for --eval.backend: local processes (default) or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="shortcut for --eval.ray-address (join this Ray cluster)")
@@ -193,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_args(r, Config)
     r.set_defaults(func=_cmd_rollout)
 
-    t = sub.add_parser("train", allow_abbrev=False, help="train ours or vanilla-rl with TorchRL SAC")
+    t = sub.add_parser("train", allow_abbrev=False, help="train ours, ours-plus or vanilla-rl with SAC")
     t.add_argument("--method", choices=TRAINABLE, default=None, help="shortcut for --train.method")
     t.add_argument("--traffic", choices=TRAFFIC_MODES, help="shortcut for --traffic.mode")
     t.add_argument("--resume", default=None, help="continue this run directory from its last verified checkpoint")

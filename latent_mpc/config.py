@@ -436,8 +436,11 @@ class MPCConfig:
 
 # ------------------------------------------------------------------------------------ learning
 
-METHODS = ("ours", "vanilla-rl", "hard-mpc", "soft-mpc")
-Trainable = Literal["ours", "vanilla-rl"]
+METHODS = ("ours", "vanilla-rl", "hard-mpc", "soft-mpc", "ours-plus")
+Trainable = Literal["ours", "vanilla-rl", "ours-plus"]
+#: The methods whose policy decides z for an MPC (ours, and ours-plus: its MPC also keeps clear of what the
+#: lidar sees); they share ours' action interface, policy-file fields and training preset.
+Z_METHODS = ("ours", "ours-plus")
 TRAINABLE = typing.get_args(Trainable)
 
 
@@ -520,7 +523,8 @@ class SACConfig:
 class TrainConfig:
     """A training run: budget, evaluation, checkpoints, workers."""
 
-    method: Trainable = F("ours", "'ours' (SAC outputs z for the MPC) or 'vanilla-rl' (SAC outputs (a, delta))")
+    method: Trainable = F("ours", "'ours' (SAC outputs z for the MPC), 'ours-plus' (the same, its MPC keeping clear "
+                                  "of the obstacles its lidar sees) or 'vanilla-rl' (SAC outputs (a, delta))")
     total_steps: int = F(35_000, "environment steps to collect [steps]")
     seed: int = F(0, "seed of networks, exploration and training episodes")
     workers: int = F(1, "environment worker processes collecting in parallel (one SUMO each) [-]")
@@ -652,7 +656,7 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
     a reference held 5 steps, 50 validation episodes; vanilla-rl: the paper's (r_coll -100, constant
     3e-4, no floor, a decision every step, 20 validation episodes). Either way one gradient step per
     learner transition (``update_every / decision_every``)."""
-    ours = method == "ours"
+    ours = method in Z_METHODS
     every = given.get("sac.decision_every", 5 if ours else 1)
     update_every = given.get("sac.update_every", SACConfig.update_every)
     return {"env.reward.collision": 3 * PAPER_COLLISION if ours else PAPER_COLLISION,

@@ -12,7 +12,7 @@ import numpy as np
 
 from latent_mpc.config import EgoConfig, MPCConfig
 from latent_mpc.control.fallback import PlanFollower
-from latent_mpc.control.mpc import MPCInputError, MPCSolution, ReferenceMPC
+from latent_mpc.control.mpc import GuardedMPC, MPCInputError, MPCSolution, ReferenceMPC
 
 
 def goal_state(x_goal_m: float, x_m: float, cfg: MPCConfig, reference: bool = False) -> np.ndarray:
@@ -28,9 +28,10 @@ def goal_state(x_goal_m: float, x_m: float, cfg: MPCConfig, reference: bool = Fa
 
 
 class ReferenceTracker:
-    """z -> (a [m/s^2], delta [rad]) through :class:`ReferenceMPC` and its fallback."""
+    """z -> (a [m/s^2], delta [rad]) through :class:`ReferenceMPC` (or :class:`GuardedMPC`, given the
+    obstacles of each step) and its fallback."""
 
-    def __init__(self, mpc: ReferenceMPC, ego: EgoConfig):
+    def __init__(self, mpc: ReferenceMPC | GuardedMPC, ego: EgoConfig):
         self.mpc, self.follower = mpc, PlanFollower(ego)
         self.u_prev = np.zeros(2)
 
@@ -40,14 +41,16 @@ class ReferenceTracker:
         self.follower.reset()
         self.u_prev = np.zeros(2)
 
-    def control(self, z, frenet: np.ndarray, x_goal_m: float) -> tuple[np.ndarray, str, MPCSolution | None, bool]:
+    def control(self, z, frenet: np.ndarray, x_goal_m: float,
+                obstacles: np.ndarray | None = None) -> tuple[np.ndarray, str, MPCSolution | None, bool]:
         """(control, source, the solve or None, whether z was unusable) for decision ``z`` from the frenet
-        state (x [m], y [m], psi [rad], v [m/s]) with the goal at ``x_goal_m``. A non-finite z is not solved
-        (the fallback acts)."""
+        state (x [m], y [m], psi [rad], v [m/s]) with the goal at ``x_goal_m`` (and, for a GuardedMPC, the
+        ``obstacles`` (K, 6) to keep clear of). A non-finite z is not solved (the fallback acts)."""
         nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
         try:
             goal = goal_state(x_goal_m, frenet[0], self.mpc.cfg, reference=True)
-            sol = None if nonfinite else self.mpc.solve(frenet, self.u_prev, goal, z)
+            args = () if obstacles is None else (obstacles,)
+            sol = None if nonfinite else self.mpc.solve(frenet, self.u_prev, goal, z, *args)
         except MPCInputError:
             sol, nonfinite = None, True
         u, source = self.follower.control(sol)

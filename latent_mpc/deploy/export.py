@@ -54,6 +54,9 @@ def _observation_layout(cfg: Config) -> dict:
 def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None = None, check: int = 256) -> Path:
     """Export the ``method`` policy file ``policy`` into ``out`` (created; must not hold an export)."""
     policy, out = Path(policy), Path(out)
+    if method == "ours-plus":  # its controller perceives obstacles from the lidar, which the runtime does not yet
+        raise ExportError("export: ours-plus is not exportable yet (the deployed runtime has no perception); "
+                          "export ours or vanilla-rl")
     if (out / MANIFEST).exists():
         raise FileExistsError(f"{out} already holds an export ({MANIFEST}); choose another --out")
     cfg = policy_config(cfg or Config(), method, policy)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from latent_mpc.atomic import replacing, sha256_file, write_text
-from latent_mpc.config import Config, ConfigError, DecisionRanges, replace_path
+from latent_mpc.config import Z_METHODS, Config, ConfigError, DecisionRanges, replace_path
 from latent_mpc.learning.sac import SACAgent
 
 POLICY_FORMAT = "latent-mpc-policy/1"
@@ -41,7 +41,7 @@ def save_policy(path: Path, agent: SACAgent, method: str, cfg: Config, meta: dic
             "action_low": agent.low.tolist(), "action_high": agent.high.tolist(),
             "hidden": agent.cfg.hidden, "layers": agent.cfg.layers, "action_space": agent.cfg.action_space,
             "decision_every": agent.every, "lidar_rate": cfg.env.lidar.rate,
-            **({key: getattr(cfg.mpc, key) for key in POLICY_MPC_FIELDS} if method == "ours" else {}),
+            **({key: getattr(cfg.mpc, key) for key in POLICY_MPC_FIELDS} if method in Z_METHODS else {}),
             "actor": (agent.actor if online else agent.policy).state_dict(), "norm": agent.norm.state_dict()}
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as tmp:
@@ -107,7 +107,7 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
     """
     blob = _read_policy(Path(path), method)
     out: dict[str, Any] = {"env.lidar.rate": bool(blob.get("lidar_rate", False))}
-    if method == "ours":
+    if method in Z_METHODS:
         lo, hi = blob["action_low"], blob["action_high"]
         pairs = [(lo[i], hi[i]) for i in range(8)]
         if any(p != pairs[4] for p in pairs[5:]):

@@ -3,6 +3,9 @@
 A gymnasium wrapper whose action space is the 8-D decision vector of Table II. Each step solves the
 MPC from the current frenet state, the previous control and the goal; a failed solve or a non-finite
 z never reaches the actuator (the shifted previous plan, then a safe stop, are used and counted).
+``guarded`` (the method ``ours-plus``): the MPC is a GuardedMPC that also keeps clear of the obstacles
+the ego's own lidar sees (``sim.perception``: the scan in the observation, the ego's own pose and the
+map; never ``info['oracle']``), tracked from scan to scan and predicted at constant velocity.
 Solve time, success, fallback, x_ref and the predicted plan (global frame, for rendering) are in
 ``info['mpc_log']``.
 """
@@ -13,20 +16,25 @@ import gymnasium as gym
 import numpy as np
 
 from latent_mpc.config import MPCConfig
-from latent_mpc.control import ReferenceMPC, ReferenceTracker
+from latent_mpc.control import GuardedMPC, ReferenceMPC, ReferenceTracker
 from latent_mpc.methods.common import mpc_log
 from latent_mpc.sim import RingRoadEnv
+from latent_mpc.sim.lidar import beam_angles
+from latent_mpc.sim.perception import COLUMNS, objects, returns_in_frame, track
 
 
 class LatentMPCEnv(gym.Wrapper):
     """Action: z = (x_ref, y_ref, psi_ref, v_ref, Q_x, Q_y, Q_psi, Q_v) within Table II."""
 
-    def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig, log_plan: bool = True):
+    def __init__(self, env: RingRoadEnv, mpc_cfg: MPCConfig, log_plan: bool = True, guarded: bool = False):
         """``log_plan``: put the plan, in the global frame, into each step's log (for logs and rendering;
-        training collection does without)."""
+        training collection does without). ``guarded``: ours-plus (see the module docstring)."""
         super().__init__(env)
-        self.log_plan = log_plan
-        self.tracker = ReferenceTracker(ReferenceMPC(mpc_cfg), mpc_cfg.ego)
+        self.log_plan, self.guarded = log_plan, guarded
+        self.tracker = ReferenceTracker((GuardedMPC if guarded else ReferenceMPC)(mpc_cfg), mpc_cfg.ego)
+        self._beams = beam_angles(env.unwrapped.cfg.lidar)
+        self._seen = np.zeros((0, len(COLUMNS)))  # the objects of the last scan (ours-plus)
+        self._obs: np.ndarray | None = None
         low, high = mpc_cfg.ranges.low_high()
         self.action_space = gym.spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32))
         self._info: dict = {}
@@ -34,12 +42,24 @@ class LatentMPCEnv(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.tracker.reset()
-        self._info = info
+        self._info, self._obs, self._seen = info, obs, np.zeros((0, len(COLUMNS)))
         return obs, info
 
     def step(self, z):
-        u, source, sol, nonfinite = self.tracker.control(z, self._info["ego_frenet"], self._info["x_goal_m"])
+        seen = self._perceive() if self.guarded else None
+        u, source, sol, nonfinite = self.tracker.control(z, self._info["ego_frenet"], self._info["x_goal_m"], seen)
         obs, reward, terminated, truncated, info = self.env.step(u)
         info["mpc_log"] = mpc_log(self.env.unwrapped.road, sol, source, nonfinite, self.log_plan)
-        self._info = info
+        if seen is not None:
+            info["mpc_log"]["perceived"] = len(seen)
+        self._info, self._obs = info, obs
         return obs, reward, terminated, truncated, info
+
+    def _perceive(self) -> np.ndarray:
+        """The objects the last observation's lidar scan shows, tracked from the scan before (ours-plus)."""
+        env, ego = self.env.unwrapped, self._info["ego_frenet"]
+        lidar = env.cfg.lidar
+        points = returns_in_frame(self._obs[4:4 + lidar.beams], self._beams, lidar.range_m, self._info["ego_global"],
+                                  ego[0], env.road.centerline, lidar.mount_x_m)
+        self._seen = track(objects(points, env.road.half_width_m, np.asarray(ego[:2])), self._seen, env.cfg.step_s)
+        return self._seen

@@ -11,6 +11,7 @@ of them imports the harness.
 | vanilla-rl | (a, delta)   | SAC policy                  | no     | no         |
 | hard-mpc   | (a, delta)   | Hard-MPC on oracle states   | yes    | const. vel.|
 | soft-mpc   | (a, delta)   | Soft-MPC on oracle states   | yes    | const. vel.|
+| ours-plus  | z (Table II) | SAC policy -> GuardedMPC    | no     | const. vel. of what its lidar sees |
 """
 
 from __future__ import annotations
@@ -20,20 +21,22 @@ import numpy as np
 
 from baselines.oracle_mpc import hard_mpc, soft_mpc
 from baselines.vanilla_rl import ControlGuard
-from latent_mpc.config import METHODS, Config, MPCConfig
+from latent_mpc.config import METHODS, TRAINABLE, Z_METHODS, Config, MPCConfig
 from latent_mpc.learning.sac import DeterministicPolicy, SACAgent
 from latent_mpc.methods.ours import LatentMPCEnv
 from latent_mpc.sim import RingRoadEnv
 
-USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True}
+USES_ORACLE = {"ours": False, "vanilla-rl": False, "hard-mpc": True, "soft-mpc": True, "ours-plus": False}
 
 
 def method_env(method: str, env: RingRoadEnv, mpc_cfg: MPCConfig, log_plan: bool = True) -> gym.Env:
-    """The environment a method acts in (ours: z through the MPC, its plan logged when ``log_plan``; others:
-    the control)."""
+    """The environment a method acts in (ours, ours-plus: z through the MPC, its plan logged when
+    ``log_plan``; others: the control)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
-    return LatentMPCEnv(env, mpc_cfg, log_plan) if method == "ours" else ControlGuard(env)
+    if method in Z_METHODS:
+        return LatentMPCEnv(env, mpc_cfg, log_plan, guarded=method == "ours-plus")
+    return ControlGuard(env)
 
 
 class PolicyController:
@@ -59,7 +62,7 @@ class PolicyController:
 
 def controller(method: str, env: gym.Env, cfg: Config, agent: SACAgent | None = None):
     """A fresh controller for one method (never shared between methods)."""
-    if method in ("ours", "vanilla-rl"):
+    if method in TRAINABLE:
         if agent is None:
             raise ValueError(f"method {method} needs a trained policy")
         return PolicyController(agent)
