@@ -317,7 +317,7 @@ def test_a_compiled_solver_plans_the_same_bits_and_is_cached(compiling):
     work = compiling.parent / "work"  # a process that exits without destructors (a pool worker) ...
     work.mkdir()
     code = ("import os; from latent_mpc.control.mpc import ReferenceMPC; from latent_mpc.config import MPCConfig;"
-            f"assert ReferenceMPC(MPCConfig(horizon=8, compile='wait'))._solver.compiled is not None; os._exit(0)")
+            "assert ReferenceMPC(MPCConfig(horizon=8, compile='wait'))._solver.compiled is not None; os._exit(0)")
     subprocess.run([sys.executable, "-c", code], cwd=work, check=True, env=dict(os.environ))
     assert list(work.iterdir()) == []  # ... leaves nothing in its working directory
     cached.write_bytes(cached.read_bytes()[:1000])
