@@ -32,6 +32,7 @@ MANIFEST = RESULTS / "MANIFEST.csv"
 TABLES = {
     "headline": ("compare-test-efff605", ("README.md", "docs/results.md")),
     "dev": ("compare-dev-efff605", ("README.md", "docs/results.md")),
+    "winding": ("compare-winding-test-49de0f1", ("docs/results.md",)),
 }
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
