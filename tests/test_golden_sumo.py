@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from latent_mpc.config import METHODS, Config, replace_path
-from latent_mpc.harness.compare import release_env, run_trials
+from latent_mpc.config import METHODS, TRAINABLE, Config, replace_path
+from latent_mpc.harness.compare import default_policy, release_env, run_trials
 
 GOLDEN = Path(__file__).with_name("golden_sumo.json")
 COLUMNS = ["X", "Y", "yaw", "v", "a", "delta", "reward"]
+#: every method that drives without a policy or has a shipped one (ours-plus joins once it is shipped)
+SHIPPED = [m for m in METHODS if m not in TRAINABLE or default_policy(m).exists()]
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +26,7 @@ def episodes():
     cfg = replace_path(cfg, "env.traffic.mode", "simplified")
     out = {}
     try:
-        for m in METHODS:
+        for m in SHIPPED:
             _, steps, _ = run_trials(cfg, m, None, [777], 0, log_steps=True)
             out[m] = steps[COLUMNS].iloc[1:].to_numpy().round(9).tolist()
     finally:
@@ -32,7 +34,7 @@ def episodes():
     return out
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", SHIPPED)
 def test_seeded_episode_matches_its_golden(episodes, method):
     if os.environ.get("LATENT_MPC_REGENERATE_GOLDEN"):
         stored = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}

@@ -166,8 +166,8 @@ def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
 def check_road(road: "Road", cfg: RoadConfig) -> None:
     """Refuse a net whose lanes, lane width or length disagree with the configuration that sizes the
     MPCs' bounds, the decision ranges and the traffic (NetError naming the field), before SUMO starts."""
-    for name, net_value, cfg_value, tol in (("road.lanes", road.lanes, cfg.lanes, 0.0),
-                                            ("road.lane_width_m", road.lane_width_m, cfg.lane_width_m, 1e-6),
+    for name, net_value, cfg_value, tol in (("road.lanes", road.lanes, cfg.lanes, 0.0),  # netconvert writes
+                                            ("road.lane_width_m", road.lane_width_m, cfg.lane_width_m, 0.01),  # cm
                                             ("road.circumference_m", road.centerline.length_m, cfg.circumference_m,
                                              0.01 * cfg.circumference_m)):
         if abs(net_value - cfg_value) > tol:
