@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 import psutil
 
-from latent_mpc.config import METHODS, TRAFFIC_MODES, Config, replace_path
-from latent_mpc.harness.compare import release_env, run_trials
+from latent_mpc.config import METHODS, TRAFFIC_MODES, TRAINABLE, Config, replace_path
+from latent_mpc.harness.compare import default_policy, release_env, run_trials
 
 #: Step-log columns that must always be finite (others, e.g. solve time for Vanilla-RL, may be NaN).
 ALWAYS_FINITE = ("t", "X", "Y", "yaw", "v", "x", "y", "psi", "reward")
@@ -51,14 +51,16 @@ def private_tempdir():
 
 
 def soak(cfg: Config, episodes: int, policies: dict[str, str | None], seed: int = 0, progress=None) -> pd.DataFrame:
-    """Run ``episodes`` episodes (method = i mod 4, traffic mode switching every 4): one row each."""
+    """Run ``episodes`` episodes cycling the methods that can drive (no policy needed, or one given or
+    shipped), the traffic mode switching after each cycle: one row each."""
+    methods = [m for m in METHODS if m not in TRAINABLE or policies.get(m) or default_policy(m).exists()]
     rows = []
     t0 = time.perf_counter()
     with private_tempdir():
         try:
             for i in range(episodes):
-                method = METHODS[i % len(METHODS)]
-                mode = TRAFFIC_MODES[(i // len(METHODS)) % len(TRAFFIC_MODES)]
+                method = methods[i % len(methods)]
+                mode = TRAFFIC_MODES[(i // len(methods)) % len(TRAFFIC_MODES)]
                 c = replace_path(cfg, "env.traffic.mode", mode)
                 ep, steps, _ = run_trials(c, method, policies.get(method), [seed + i], i, log_steps=True)
                 r = ep[0]
