@@ -412,6 +412,8 @@ def test_the_guarded_mpc_keeps_clear_of_a_supplied_obstacle_that_ours_drives_int
     assert free.success and base.success and np.abs(free.x - base.x).max() < 0.05  # no obstacle: ours' plan
     sol = guarded.solve(x0, u0, GOAL, z, car)
     assert sol.success
+    with pytest.raises(MPCInputError, match="keeps no clearance"):  # ours' problem has no clearance terms
+        ref.solve(x0, u0, GOAL, z, car)
     t = np.arange(len(sol.x)) * cfg.dt_s
     gap_ours = base.x[:, 0] - (car[0, 0] + car[0, 3] * t)  # ego centre to the car's centre along x
     gap_guarded = sol.x[:, 0] - (car[0, 0] + car[0, 3] * t)

@@ -66,13 +66,9 @@ class Preset:
     mu_init: float  # initial barrier parameter (IPOPT's and fatrop's default: 0.1)
 
 
-#: The variants with ours' learned reference term (fatrop starts them at a barrier of 1e-3).
-REFERENCE_VARIANTS = ("reference", "guarded")
-
-
-def preset(cfg: MPCConfig, variant: str = "reference") -> Preset:
-    """The solver settings behind ``cfg.solver`` for one problem variant (``cfg.tol``/``cfg.max_iter``/
-    ``cfg.mu_init`` override when > 0)."""
+def preset(cfg: MPCConfig, references: bool = True) -> Preset:
+    """The solver settings behind ``cfg.solver`` for a problem with or without ours' learned reference term
+    (``cfg.tol``/``cfg.max_iter``/``cfg.mu_init`` override when > 0)."""
     def own(tol: float, max_iter: int) -> tuple[float, int]:
         return (cfg.tol or tol), (cfg.max_iter or max_iter)
 
@@ -83,7 +79,7 @@ def preset(cfg: MPCConfig, variant: str = "reference") -> Preset:
         # ours' fatrop from a primal warm start at mu_init 1e-3: a third fewer iterations than at 0.1, the
         # same optima (benchmarks/mpc_solvers.py). Hard/Soft-MPC keep 0.1: at 1e-3 Hard-MPC converged on
         # 97.7 % of Table I's steps against 98.95 % (docs/benchmarks.md); IPOPT keeps 0.1
-        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" and variant in REFERENCE_VARIANTS else 0.1)
+        mu = cfg.mu_init or (1e-3 if cfg.backend == "fatrop" and references else 0.1)
         return Preset("multiple", "euler", 1, cfg.backend, cfg.warm_start, True, *own(1e-4, 200), cfg.q_u, cfg.q_du,
                       mu)
     return Preset("multiple", "rk4", 4, "ipopt", True, False, *own(1e-4, 100), (0.1, 0.1), (1.0, 1.0),
@@ -151,7 +147,7 @@ class _Planner:
 
     def __init__(self, cfg: MPCConfig | None = None, road_half_width_m: float = 5.25, saved: Path | None = None):
         self.cfg = cfg = cfg or MPCConfig()
-        self.pre = preset(cfg, self.variant)
+        self.pre = preset(cfg, self.references)
         self.N = cfg.horizon
         self.half_width_m = road_half_width_m
         self.M = cfg.safety.max_obstacles if self.obstacles != "none" else 0
@@ -520,11 +516,14 @@ class ReferenceMPC(_Planner):
 
     variant = "reference"
 
-    def solve(self, x0, u_prev, x_goal, z) -> MPCSolution:
-        """Plan from frenet state x0 given the previous control, the goal state and raw z (Table II order)."""
+    def solve(self, x0, u_prev, x_goal, z, obstacles=None) -> MPCSolution:
+        """Plan from frenet state x0 given the previous control, the goal state and raw z (Table II order);
+        ``obstacles`` (K, 6) only for a problem that keeps clear of them (:class:`GuardedMPC`)."""
         x0 = self._check("x0", x0, NX)
+        if obstacles is not None and self.obstacles == "none":
+            raise MPCInputError(f"{type(self).__name__} keeps no clearance: obstacles are for a GuardedMPC")
         x_ref, q_ref, clipped = decode_z(z, x0, self.cfg)
-        return self._solve(x0, u_prev, x_goal, x_ref, q_ref, clipped=clipped)
+        return self._solve(x0, u_prev, x_goal, x_ref, q_ref, obstacles=obstacles, clipped=clipped)
 
 
 class HardMPC(_Planner):
@@ -544,19 +543,13 @@ class SoftMPC(HardMPC):
     variant, obstacles, road = "soft", "soft", "soft"
 
 
-class GuardedMPC(_Planner):
+class GuardedMPC(ReferenceMPC):
     """Ours' problem with Soft-MPC's clearance kept to obstacles the caller supplies (``ours-plus``: the
     lidar's, ``sim.perception``), predicted at constant velocity: the learned reference chooses the
     manoeuvre, the penalised slacks keep it clear; no road bound (as ours). ``solve(x0, u_prev, x_goal, z,
     obstacles)``."""
 
     variant, obstacles = "guarded", "soft"
-
-    def solve(self, x0, u_prev, x_goal, z, obstacles) -> MPCSolution:
-        """Plan from x0 given the previous control, the goal, raw z (Table II order) and ``obstacles`` (K, 6)."""
-        x0 = self._check("x0", x0, NX)
-        x_ref, q_ref, clipped = decode_z(z, x0, self.cfg)
-        return self._solve(x0, u_prev, x_goal, x_ref, q_ref, obstacles=obstacles, clipped=clipped)
 
 
 def _brake_start(e) -> list[float]:

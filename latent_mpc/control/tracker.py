@@ -12,7 +12,7 @@ import numpy as np
 
 from latent_mpc.config import EgoConfig, MPCConfig
 from latent_mpc.control.fallback import PlanFollower
-from latent_mpc.control.mpc import GuardedMPC, MPCInputError, MPCSolution, ReferenceMPC
+from latent_mpc.control.mpc import MPCInputError, MPCSolution, ReferenceMPC
 
 
 def goal_state(x_goal_m: float, x_m: float, cfg: MPCConfig, reference: bool = False) -> np.ndarray:
@@ -28,10 +28,10 @@ def goal_state(x_goal_m: float, x_m: float, cfg: MPCConfig, reference: bool = Fa
 
 
 class ReferenceTracker:
-    """z -> (a [m/s^2], delta [rad]) through :class:`ReferenceMPC` (or :class:`GuardedMPC`, given the
+    """z -> (a [m/s^2], delta [rad]) through :class:`ReferenceMPC` (or its :class:`GuardedMPC`, given the
     obstacles of each step) and its fallback."""
 
-    def __init__(self, mpc: ReferenceMPC | GuardedMPC, ego: EgoConfig):
+    def __init__(self, mpc: ReferenceMPC, ego: EgoConfig):
         self.mpc, self.follower = mpc, PlanFollower(ego)
         self.u_prev = np.zeros(2)
 
@@ -49,8 +49,7 @@ class ReferenceTracker:
         nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
         try:
             goal = goal_state(x_goal_m, frenet[0], self.mpc.cfg, reference=True)
-            args = () if obstacles is None else (obstacles,)
-            sol = None if nonfinite else self.mpc.solve(frenet, self.u_prev, goal, z, *args)
+            sol = None if nonfinite else self.mpc.solve(frenet, self.u_prev, goal, z, obstacles)
         except MPCInputError:
             sol, nonfinite = None, True
         u, source = self.follower.control(sol)

@@ -1,6 +1,6 @@
 """The SAC agent: a TorchRL tanh-Gaussian actor, ``sac.critics`` Q critics (the paper's twin) stacked into
 one network, its own SAC loss (the losses and gradients of TorchRL's ``SACLoss``, tested on the same
-batch, at 1.7x its rate), TorchRL's FIFO replay buffer and an observation normaliser (a TorchRL
+batch, at 1.5x its rate), TorchRL's FIFO replay buffer and an observation normaliser (a TorchRL
 ObservationNorm).
 
 The actor acts in the unit box [-1, 1]^n mapped affinely onto the action box (``sac.action_space =
@@ -213,10 +213,12 @@ class SACAgent:
         self.gamma = cfg.gamma ** self.every  # one transition per decision
         self._actor_net = actor_net  # (MLP, NormalParamExtractor): the actor's parameters, called directly
         self._box = None if self.unit else ((a_high + a_low) / 2, (a_high - a_low) / 2)  # the actor's affine map
-        self._params = [*self.actor.parameters(), *self.critics.parameters(), self.log_alpha]
+        # (target, critics) parameter lists for the soft update; load_state_dict copies into the same tensors
+        self._soft = (list(self.target.parameters()), list(self.critics.parameters()))
         # one fused Adam (one kernel per step) over the actor, the critics and the temperature: the three
         # losses touch disjoint parameters, so this is the three optimisers of SACLoss's recipe in one
-        self.opt = torch.optim.Adam(self._params, lr=cfg.lr, fused=True)
+        self.opt = torch.optim.Adam([*self.actor.parameters(), *self.critics.parameters(), self.log_alpha],
+                                    lr=cfg.lr, fused=True)
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), sampler=RandomSampler(),
                                              batch_size=cfg.batch_size)
         self.updates, self.lr_horizon = 0, lr_horizon
@@ -262,7 +264,7 @@ class SACAgent:
     def _sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action of the online actor in its space and its log-probability (B,): TorchRL's
         ``TanhNormal(loc, scale, low, high).rsample_and_log_prob()`` (safe tanh, then the box's affine map),
-        written out (the same bits, tested; 2.5x faster than building the distribution)."""
+        written out (the same numbers: tested against SACLoss; 2.5x faster than building the distribution)."""
         loc, scale = self._actor_net(obs)
         u = loc + torch.randn_like(loc) * scale
         a = safetanh_noeps(u)
@@ -314,7 +316,7 @@ class SACAgent:
             (losses["loss_q"] + losses["loss_actor"] + losses["loss_alpha"]).backward()  # disjoint parameters
             self.opt.step()
             with torch.no_grad():  # target <- target + tau * (critics - target)
-                torch._foreach_lerp_(list(self.target.parameters()), list(self.critics.parameters()), self.cfg.tau)
+                torch._foreach_lerp_(*self._soft, self.cfg.tau)
             if self._averaged:  # policy <- policy + rate * (actor - policy)
                 torch._foreach_lerp_(*self._averaged, self.cfg.actor_ema)
             self.updates += 1

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from latent_mpc.config import RoadConfig, load_scenario
+from latent_mpc.config import RoadConfig, Scenario, load_scenario
 from latent_mpc.sim.geometry import Polyline
 
 NETS_DIR = Path(__file__).resolve().parents[2] / "sumo_nets"
@@ -89,9 +89,9 @@ def write_course_xml(stem: str, half: Sequence[tuple[float, float]], road: RoadC
     """Plain node and edge XML of a closed course (:func:`course_points`) split into ``EDGE_COUNT`` edges
     of equal length, ``road.lanes`` lanes of ``road.lane_width_m``."""
     pts = course_points(half, road.arc_resolution_m)
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1))]
-    cuts = [int(np.argmin(np.abs(s - s[-1] * k / EDGE_COUNT))) for k in range(EDGE_COUNT)] + [len(pts)]
     closed = np.vstack([pts, pts[:1]])
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))]
+    cuts = [int(np.argmin(np.abs(s - s[-1] * k / EDGE_COUNT))) for k in range(EDGE_COUNT)] + [len(pts)]
     return _write_plain_xml(out_dir / stem, [closed[a:b + 1] for a, b in zip(cuts[:-1], cuts[1:])], road)
 
 
@@ -136,10 +136,10 @@ def course_stem(name: str, road: RoadConfig) -> str:
     return f"{name}_l{road.lanes}_w{road.lane_width_m:g}_r{road.arc_resolution_m:g}"
 
 
-def build_course(scenario: str, road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
+def build_course(scenario: str | Scenario, road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     """Plain XML and net of a scenario's course (:func:`course_points`); returns the .net.xml path."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    sc = load_scenario(scenario)
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     nod, edg = write_course_xml(course_stem(sc.name, road), sc.course, road, out_dir)
     return netconvert(nod, edg, out_dir / f"{course_stem(sc.name, road)}.net.xml")
 
@@ -154,7 +154,7 @@ def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
             raise NetError(f"road.net_file: {path} does not exist")
         return path
     sc = load_scenario(scenario)
-    stem, build = ((course_stem(sc.name, road), lambda d: build_course(str(sc.path), road, d)) if sc.course
+    stem, build = ((course_stem(sc.name, road), lambda d: build_course(sc, road, d)) if sc.course
                    else (ring_stem(road), lambda d: build_ring(road, d)))
     net = NETS_DIR / f"{stem}.net.xml"
     if net.exists():

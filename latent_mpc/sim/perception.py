@@ -28,12 +28,12 @@ def returns_in_frame(ranges_m: np.ndarray, rel_angles_rad: np.ndarray, range_m: 
     yaw, ...) [m, m, rad], ``ego_x_m`` its x in the frame (which lap)."""
     ranges_m, rel_angles_rad = np.asarray(ranges_m, dtype=float), np.asarray(rel_angles_rad, dtype=float)
     hit = ranges_m < range_m - 1e-6
+    if not hit.any():
+        return np.zeros((0, 2))
     X, Y, yaw = (float(v) for v in ego_global[:3])
     a = yaw + rel_angles_rad[hit]
     px = X + mount_x_m * np.cos(yaw) + ranges_m[hit] * np.cos(a)
     py = Y + mount_x_m * np.sin(yaw) + ranges_m[hit] * np.sin(a)
-    if not hit.any():
-        return np.zeros((0, 2))
     s, y, _ = project(line, np.column_stack([px, py]))
     return np.column_stack([unwrap(s, ego_x_m, line.length_m), y])
 
