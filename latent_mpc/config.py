@@ -654,8 +654,10 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
     """The recipe a training run of ``method`` uses for the fields ``given`` (dotted path -> value) does not
     set. Ours (docs/training.md): r_coll -300, lr 1e-4 decayed to 0, its temperature floored at alpha_init,
     a reference held 5 steps, 50 validation episodes; vanilla-rl: the paper's (r_coll -100, constant
-    3e-4, no floor, a decision every step, 20 validation episodes). Either way one gradient step per
-    learner transition (``update_every / decision_every``)."""
+    3e-4, no floor, a decision every step, 20 validation episodes). Ours-plus: ours' recipe with its plans
+    up to the car's limit (``mpc.speed_cap_mps`` 0: its MPC keeps clear of what it sees, so the cap that
+    kept ours' unconstrained plans slow is lifted). Either way one gradient step per learner transition
+    (``update_every / decision_every``)."""
     ours = method in Z_METHODS
     every = given.get("sac.decision_every", 5 if ours else 1)
     update_every = given.get("sac.update_every", SACConfig.update_every)
@@ -663,7 +665,7 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
             "sac.lr": 1e-4 if ours else 3e-4, "sac.lr_final": 0.0 if ours else 1.0,
             "sac.alpha_min": given.get("sac.alpha_init", SACConfig.alpha_init) if ours else 0.0,
             "sac.decision_every": every, "sac.updates_per_round": max(1, round(update_every / every)),
-            "train.eval_episodes": 50 if ours else 20}
+            "train.eval_episodes": 50 if ours else 20, **({"mpc.speed_cap_mps": 0.0} if method == "ours-plus" else {})}
 
 
 #: The shipped scenarios, one JSON file each.

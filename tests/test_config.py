@@ -53,6 +53,9 @@ def test_the_training_presets_resolve_where_the_config_is_made_and_given_values_
     assert (vanilla.env.reward.collision, vanilla.sac.lr, vanilla.sac.lr_final, vanilla.train.eval_episodes) == (
         -100.0, 3e-4, 1.0, 20)  # the paper's, and 20 validation episodes
     assert vanilla.sac == Config().sac and Config().env.reward.collision == -100.0  # the defaults are the paper's
+    plus = make_config({"train.method": "ours-plus"}, train=True)
+    assert plus.mpc.speed_cap_mps == 0.0 and ours.mpc.speed_cap_mps == 8.5  # ours-plus plans up to the car's limit
+    assert replace_path(plus, "mpc.speed_cap_mps", 8.5) == replace_path(ours, "train.method", "ours-plus")
     assert make_config({"train.method": "ours"}) == replace_path(Config(), "train.method", "ours")  # no preset
     given = make_config({"env.reward.collision": -100.0, "sac.lr": 3e-4, "sac.lr_final": 1.0,
                          "train.eval_episodes": 20, "sac.decision_every": 2, "sac.alpha_init": 0.05}, train=True)

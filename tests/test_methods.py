@@ -6,7 +6,7 @@ import pytest
 
 from baselines.vanilla_rl import ControlGuard
 from latent_mpc.cli import main
-from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig, TrainConfig
+from latent_mpc.config import EnvConfig, EpisodeConfig, MPCConfig, TrainConfig, make_config
 from latent_mpc.methods.ours import LatentMPCEnv
 
 
@@ -113,6 +113,10 @@ def test_the_test_block_is_its_recorded_draw_and_its_tables_need_a_committed_tre
     ep = pd.read_csv(tmp_path / "cmp" / "episodes.csv")
     assert ep.seed.tolist() == list(config.TEST_BLOCK[:2])
     assert pd.read_csv(tmp_path / "cmp" / "table.csv").seeds.tolist() == ["test block 2 of 100"]
+    from latent_mpc.harness.train import validation_config
+
+    tested = make_config({"eval.split": "test"}, train=True)  # a study evaluating on the test block
+    assert validation_config(tested, 100_000, 3).eval.trial_seeds() == [100_000, 100_001, 100_002]  # never in training
 
 
 def test_a_dying_worker_loses_no_finished_trial(policies, tmp_path, monkeypatch, caplog):

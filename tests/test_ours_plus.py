@@ -41,7 +41,7 @@ def _episode(env, seed, steps=60):
         z[:4] = [15.0, 0.0, 0.0, 8.0]  # drive on at 8 m/s along the road centre: into the traffic ahead
         _, _, term, trunc, info = env.step(z)
         controls.append(env.tracker.u_prev.copy())
-        perceived.append(info["mpc_log"]["perceived"])
+        perceived.append(info["mpc_log"].get("perceived", 0))
         converged.append(info["mpc_log"]["mpc_success"])
         if term or trunc:
             break
@@ -60,6 +60,24 @@ def test_ours_plus_reads_no_oracle_its_actions_are_bit_identical_with_the_oracle
     assert np.array_equal(plain[0], scrambled[0]) and len(plain[0]) > 20
     assert plain[1].max() >= 1  # it did see traffic through its lidar
     assert plain[2].mean() >= 0.95  # and its MPC converged
+
+
+def test_under_observation_noise_ours_plus_perceives_the_noisy_scan_and_ours_mpc_reads_no_observation():
+    """The comparison puts the noise under the method (``harness.compare.run_trials``): for fixed decisions,
+    ours' controls are the same with and without it (its MPC reads the ego state, not the observation),
+    ours-plus' differ (its obstacles come from the noisy scan)."""
+    from latent_mpc.methods.registry import ObservationNoise
+
+    cfg = make_config({"env.traffic.mode": "simplified", "train.method": "ours-plus"}, train=True)
+    base = RingRoadEnv(cfg.env, oracle=True)
+    try:
+        runs = {(m, pct): _episode(method_env(m, ObservationNoise(base, pct) if pct else base, cfg.mpc), seed=11)[0]
+                for m in ("ours", "ours-plus") for pct in (0, 10)}
+    finally:
+        base.close()
+    assert np.array_equal(runs["ours", 0], runs["ours", 10])
+    n = min(len(runs["ours-plus", 0]), len(runs["ours-plus", 10]))
+    assert not np.array_equal(runs["ours-plus", 0][:n], runs["ours-plus", 10][:n])
 
 
 def test_ours_plus_trains_and_its_policy_drives_in_compare(tmp_path):

@@ -78,9 +78,9 @@ def run_trials(cfg: Config, method: str, policy: str | None, seeds: list[int], f
         policy = policy or str(default_policy(method))
         cfg = export_config(cfg, policy) if deployed else policy_config(cfg, method, policy)
     base = _env_for(cfg)
-    env = method_env("vanilla-rl" if deployed else method, base, cfg.mpc)  # an export takes (a, delta)
-    if cfg.eval.noise_pct > 0:
-        env = ObservationNoise(env, cfg.eval.noise_pct)
+    # the noise is on the observation itself, under the method: what ours-plus perceives from its scan is noisy
+    sensed = ObservationNoise(base, cfg.eval.noise_pct) if cfg.eval.noise_pct > 0 else base
+    env = method_env("vanilla-rl" if deployed else method, sensed, cfg.mpc)  # an export takes (a, delta)
     if deployed:
         ctl = DeployedController(policy, base.road)
     else:

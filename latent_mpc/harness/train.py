@@ -113,13 +113,20 @@ TIEBREAKS = ["round", "step", "episodes", "seed", "validation_success_rate", "su
              "mean_speed_mps", "selected"]
 
 
+def validation_config(cfg: Config, seed: int, episodes: int) -> Config:
+    """``cfg`` evaluating ``episodes`` validation seeds from ``seed`` on ``train.workers`` local processes,
+    without noise or step logs, and never on the test block, whatever ``eval`` says."""
+    ev = dataclasses.replace(cfg.eval, trials=episodes, seed=seed, split="dev", workers=cfg.train.workers,
+                             noise_pct=0.0, log_steps=False, backend="local")
+    return replace_path(cfg, "eval", ev)
+
+
 def validate(cfg: Config, policy: Path, seed: int, episodes: int, label: str = "validation episodes") -> dict:
     """The deterministic ``policy`` on the validation seeds ``seed`` + i, spread over ``train.workers``
     processes as a comparison's trials are: rates and means."""
     tc = cfg.train
-    ev = dataclasses.replace(cfg.eval, trials=episodes, seed=seed, workers=tc.workers, noise_pct=0.0,
-                             log_steps=False, backend="local")
-    rows, _, _ = evaluate_methods(replace_path(cfg, "eval", ev), [tc.method], {tc.method: str(policy)}, label=label)
+    rows, _, _ = evaluate_methods(validation_config(cfg, seed, episodes), [tc.method], {tc.method: str(policy)},
+                                  label=label)
     rate = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
     return {"episodes": len(rows), "success_rate": rate("success"), "collision_rate": rate("collision"),
             "timeout_rate": rate("timeout"), "off_road_rate": rate("off_road"),
