@@ -382,6 +382,9 @@ class MPCConfig:
     speed_cap_mps: float = F(8.5, "ours' reference MPC only: upper speed bound of its plans, below the car's "
                                   "own limit (10 m/s), and of its goal state's speed; 0 = the ego's v_max (the "
                                   "paper). Hard/Soft-MPC plan up to the car's limit (capped, they time out) [m/s]")
+    perceived_obstacles: int = F(3, "ours-plus' guarded MPC only: how many of the objects its lidar shows it keeps "
+                                    "clear of, nearest along the road first (Hard/Soft-MPC: safety.max_obstacles); "
+                                    "each costs the solve ~1/6 of its time [-]")
     q_x: tuple[float, float, float, float] = F((100.0, 100.0, 100.0, 10.0), "Q_x diagonal (x, y, psi, v) [-]")
     q_u: tuple[float, float] = F((1.0, 1.0), "Q_u diagonal (a, delta) [-]")
     q_du: tuple[float, float] = F((0.1, 0.1), "Q_du diagonal (a, delta) [-]")
@@ -421,6 +424,7 @@ class MPCConfig:
         _check(2 <= self.horizon <= 200, "mpc.horizon", "must be in [2, 200]", self.horizon)
         _check(self.dt_s > 0, "mpc.dt_s", "must be positive", self.dt_s)
         _check(self.goal_lookahead_m >= 0, "mpc.goal_lookahead_m", "must be >= 0", self.goal_lookahead_m)
+        _check(self.perceived_obstacles >= 1, "mpc.perceived_obstacles", "must be >= 1", self.perceived_obstacles)
         _check(self.speed_cap_mps == 0 or self.ego.v_min_mps < self.speed_cap_mps <= self.ego.v_max_mps,
                "mpc.speed_cap_mps", "must be 0 (none) or in (ego.v_min_mps, ego.v_max_mps]", self.speed_cap_mps)
         _check(0 < self.goal_speed_mps <= self.ego.v_max_mps, "mpc.goal_speed_mps", "must be in (0, ego.v_max_mps]",

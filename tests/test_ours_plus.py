@@ -53,7 +53,9 @@ def test_ours_plus_reads_no_oracle_its_actions_are_bit_identical_with_the_oracle
     cfg = make_config({"env.traffic.mode": "simplified", "train.method": "ours-plus"}, train=True)
     base = RingRoadEnv(cfg.env, oracle=True)
     try:
-        plain = _episode(method_env("ours-plus", base, cfg.mpc), seed=11)
+        env = method_env("ours-plus", base, cfg.mpc)
+        assert env.tracker.mpc.M == cfg.mpc.perceived_obstacles == 3 != cfg.mpc.safety.max_obstacles
+        plain = _episode(env, seed=11)
         scrambled = _episode(method_env("ours-plus", ScrambledOracle(base), cfg.mpc), seed=11)
     finally:
         base.close()
@@ -90,6 +92,10 @@ def test_ours_plus_trains_and_its_policy_drives_in_compare(tmp_path):
     import torch
 
     assert torch.load(run / "policy.pt", weights_only=False)["method"] == "ours-plus"
+    from latent_mpc.learning.policy import policy_interface
+
+    recorded = policy_interface("ours-plus", run / "policy.pt")  # what its trials are run under
+    assert (recorded["mpc.speed_cap_mps"], recorded["mpc.perceived_obstacles"]) == (0.0, 3)
     cfg = make_config({"eval.trials": 2, "eval.workers": 1, "env.traffic.mode": "simplified",
                        "env.episode.max_steps": 40})
     out = compare(cfg, ["ours-plus"], {"ours-plus": str(run / "policy.pt")}, tmp_path / "cmp")

@@ -150,7 +150,7 @@ class _Planner:
         self.pre = preset(cfg, self.references)
         self.N = cfg.horizon
         self.half_width_m = road_half_width_m
-        self.M = cfg.safety.max_obstacles if self.obstacles != "none" else 0
+        self.M = self.slots(cfg)
         self.C = cfg.safety.ego_circles
         self.v_max_mps = cfg.v_max_mps if self.references else cfg.ego.v_max_mps  # the cap is ours' only
         self._warm_u: np.ndarray | None = None  # (N, 2) controls of the last converged plan
@@ -367,6 +367,10 @@ class _Planner:
 
     # ------------------------------------------------------------------------------ solve
 
+    def slots(self, cfg: MPCConfig) -> int:
+        """How many obstacles the problem keeps clear of (0 without clearance)."""
+        return cfg.safety.max_obstacles if self.obstacles != "none" else 0
+
     def _compile_mode(self) -> str:
         """``mpc.compile`` for the fast preset's fatrop problem; every other preset is interpreted."""
         return self.cfg.compile if self.pre.backend == "fatrop" and self.pre.shooting == "multiple" else "off"
@@ -550,6 +554,10 @@ class GuardedMPC(ReferenceMPC):
     obstacles)``."""
 
     variant, obstacles = "guarded", "soft"
+
+    def slots(self, cfg: MPCConfig) -> int:
+        """``mpc.perceived_obstacles``: the lidar rarely shows more than two cars within its 50 m."""
+        return cfg.perceived_obstacles
 
 
 def _brake_start(e) -> list[float]:

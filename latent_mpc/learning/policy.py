@@ -24,7 +24,7 @@ from latent_mpc.learning.sac import SACAgent
 
 POLICY_FORMAT = "latent-mpc-policy/1"
 #: ours' MPC settings a policy file records beside its z box (its references were learned against them)
-POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps")
+POLICY_MPC_FIELDS = ("goal_speed_mps", "goal_lookahead_m", "speed_cap_mps", "perceived_obstacles")
 #: what a policy file that does not record a field was trained under where that field's default has changed
 #: since: no plan cap (goal_speed_mps and goal_lookahead_m have their defaults of the time)
 UNRECORDED_MPC_FIELDS = {"speed_cap_mps": 0.0}
@@ -101,9 +101,10 @@ def policy_interface(method: str, path: str | Path) -> dict[str, Any]:
     """The config fields (dotted path -> value) the policy at ``path`` was trained under and must be
     evaluated under: its observation (``env.lidar.rate``) and, for ours, the z box its tanh squashes
     onto (``mpc.ranges``), the goal state its MPC tracks beside the learned reference
-    (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``) and its plans' speed bound
-    (``mpc.speed_cap_mps``); a file from before a field was recorded was trained with that field's
-    default of the time (:data:`UNRECORDED_MPC_FIELDS`, or today's where it has not changed).
+    (``mpc.goal_speed_mps``, ``mpc.goal_lookahead_m``), its plans' speed bound (``mpc.speed_cap_mps``)
+    and how many perceived objects ours-plus keeps clear of (``mpc.perceived_obstacles``); a file from
+    before a field was recorded was trained with that field's default of the time
+    (:data:`UNRECORDED_MPC_FIELDS`, or today's where it has not changed).
     """
     blob = _read_policy(Path(path), method)
     out: dict[str, Any] = {"env.lidar.rate": bool(blob.get("lidar_rate", False))}
