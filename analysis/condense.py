@@ -10,6 +10,11 @@ tables that ``analysis.runs`` reads in place of the run folders:
 
 Per-episode training logs (``metrics.csv``) and per-trial outcomes (``episodes.csv``) leave the tree: git keeps
 them at the commit docs/reproducibility.md names. Run: ``python -m analysis.condense analysis/results/ablations/S``.
+
+:func:`shrink_steps` makes a committed per-step log small (``python -m analysis.condense --steps FILE [COLUMN
+...]``, the columns to drop): float32, positions, speeds and references to 1 mm (1 mm/s, 1 mrad), lidar beams
+to 1 cm, each MPC plan every 5th point; y and y_ref keep float32's precision (a lane boundary lies at an exact
+offset, and rounding onto it would count crossings that did not happen).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 TABLES = {"table1-policy": "policy", "table1-best_policy": "best_policy"}
@@ -61,11 +67,36 @@ def condense(study: Path) -> list[Path]:
     return runs
 
 
+#: per-step columns kept at float32's precision (see the module docstring) or not rounded at all (rewards, weights)
+_UNROUNDED = ("y", "y_ref", "solve_time_s", "reward")
+_UNROUNDED_PREFIXES = ("q_", "r_")
+
+
+def shrink_steps(path: Path, drop: tuple[str, ...] = ()) -> Path:
+    """Rewrite a per-step log (steps.parquet, vehicles.parquet) without the ``drop`` columns, smaller (zstd 19)."""
+    d = pd.read_parquet(path)
+    d = d[[c for c in d.columns if c not in drop]].copy()
+    for c in d.columns:
+        if d[c].dtype == np.float64:
+            d[c] = d[c].astype(np.float32)
+            if c.startswith("lidar"):
+                d[c] = d[c].round(2)
+            elif c not in _UNROUNDED and not c.startswith(_UNROUNDED_PREFIXES):
+                d[c] = d[c].round(3)
+        elif c.startswith("plan_"):
+            d[c] = [None if v is None else np.round(np.asarray(v, dtype=np.float32)[::5], 3) for v in d[c]]
+    d.to_parquet(path, compression="zstd", compression_level=19, index=False)
+    return path
+
+
 def _first(df: pd.DataFrame, *cols: str) -> pd.DataFrame:
     return df[[*cols, *(c for c in df.columns if c not in cols)]]
 
 
 if __name__ == "__main__":
-    for arg in sys.argv[1:]:
-        for run in condense(Path(arg)):
-            print(run)
+    if sys.argv[1:2] == ["--steps"]:
+        print(shrink_steps(Path(sys.argv[2]), tuple(sys.argv[3:])))
+    else:
+        for arg in sys.argv[1:]:
+            for run in condense(Path(arg)):
+                print(run)

@@ -27,10 +27,10 @@ RESULTS_DIR = REPO / "analysis" / "results"
 KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
 #: ``<method>-s<seed>`` (ours' recipe study: its adopted ablation ``lrdecay-v50``, seeds 18-20); ``pick('train')`` is
-#: the run the shipped ours policy comes from. ``steps`` is a small comparison with per-step logs (Table I's first
+#: the run the shipped ours policy comes from; ``compare`` the release's Table I on the test block. ``steps`` is a small comparison with per-step logs (Table I's first
 #: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
 #: per-step columns its references need.
-RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-table1", "steps": "compare-steps",
+RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-test-efff605", "steps": "compare-steps",
            "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps"}
 SHIPPED_TRAIN_RUN = "ours-s18"
 #: The adopted recipe again, on fresh seeds 21-23 (pre-registered replication; ships nothing).
@@ -180,6 +180,32 @@ def finalist_pick(run: Path, margin: float = 0.0) -> int:
     ties = _csv(run, "tiebreaks.csv")
     ties = ties[ties["round"] == ties["round"].max()].set_index("step").loc[steps]  # the run's last tie-break
     return steps[tiebreak_winner(list(ties.success_rate))]  # steps are in order
+
+
+def committed_studies() -> list[str]:
+    """Every multi-seed study committed under ``analysis/results`` (``ablations/*`` and ``train-*``), by name."""
+    found = [f"ablations/{p.name}" for p in sorted((RESULTS_DIR / "ablations").iterdir()) if p.is_dir()]
+    found += [p.name for p in sorted(RESULTS_DIR.glob("train-*")) if p.is_dir()]
+    return [s for s in found if train_runs(s)]
+
+
+def study_overview(studies: list[str] | None = None) -> pd.DataFrame:
+    """One row per study and method (:func:`study_summary` over its seeds): the seeds, and the means of its
+    selected and final policies' Table I success, of the selected policies' collisions and speed (NaN where
+    a study evaluated no such policy)."""
+    rows = []
+    for study in studies or committed_studies():
+        df = study_summary(study)
+        df = df[df.run.str.contains(r"-s\d+$")]
+        for method, g in df.groupby("method", sort=False):
+            mean = lambda c: g[c].mean() if c in g else np.nan  # noqa: E731
+            rows.append({"study": study.removeprefix("ablations/"), "method": method,
+                         "seeds": " ".join(sorted((r.rsplit("-s", 1)[1] for r in g.run), key=int)),
+                         "selected_pct": mean("table1_selected_success_pct"),
+                         "final_pct": mean("table1_final_success_pct"),
+                         "selected_collision_pct": mean("table1_selected_collision_pct"),
+                         "selected_speed_mps": mean("table1_selected_mean_speed_mps")})
+    return pd.DataFrame(rows)
 
 
 def study_summary(study: str = RESULTS["train"]) -> pd.DataFrame:

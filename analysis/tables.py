@@ -34,6 +34,8 @@ TABLES = {
     "dev": ("compare-dev-efff605", ("README.md", "docs/results.md")),
     "winding": ("compare-winding-test-49de0f1", ("docs/results.md",)),
 }
+#: blocks made from the committed training studies (``analysis.runs.study_overview``), not from one comparison
+STUDY_BLOCKS = {"studies": ("docs/history.md",)}
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
 
@@ -67,6 +69,22 @@ def render(name: str) -> str:
             f"`analysis/results/{folder}`; policies (sha256) {sha or 'none'}.\n\n{format_table(table)}\n")
 
 
+def render_studies() -> str:
+    """The block of every committed training study: its seeds and the means of its policies on Table I."""
+    from analysis.runs import study_overview
+
+    t = study_overview()
+    pct = lambda v: "-" if pd.isna(v) else f"{v:.1f}"  # noqa: E731
+    lines = ["Made by `analysis.runs.study_overview()` from `analysis/results/` (each study's `tables.csv` or run "
+             "folders; the development trials 1000-1099).\n",
+             "| study | method | seeds | selected: success % | final: success % | selected: collisions % | "
+             "selected: speed m/s |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| `{r.study}` | {r.method} | {r.seeds} | {pct(r.selected_pct)} | {pct(r.final_pct)} | "
+              f"{pct(r.selected_collision_pct)} | {'-' if pd.isna(r.selected_speed_mps) else f'{r.selected_speed_mps:.2f}'} |"
+              for r in t.itertuples()]
+    return "\n".join(lines) + "\n"
+
+
 def manifest() -> str:
     """MANIFEST.csv: one line per row of every table, with its provenance."""
     out = io.StringIO()
@@ -95,6 +113,11 @@ def pages() -> dict[Path, str]:
     out: dict[Path, str] = {}
     for name, (_, shown_in) in TABLES.items():
         block = render(name)
+        for page in shown_in:
+            path = REPO / page
+            out[path] = fill(out.get(path, path.read_text()), name, block)
+    for name, shown_in in STUDY_BLOCKS.items():
+        block = render_studies()
         for page in shown_in:
             path = REPO / page
             out[path] = fill(out.get(path, path.read_text()), name, block)

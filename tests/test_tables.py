@@ -41,3 +41,23 @@ def test_the_cli_page_is_generated_from_the_current_help():
     from analysis import cli_doc
 
     assert cli_doc.main(["--check"]) == 0, "docs/cli.md is stale: run make docs"
+
+
+def test_the_results_tree_is_a_release_within_its_limits():
+    """analysis/results keeps what the current release cites: at most 400 files and 5 MB (issue 50); superseded
+    folders live in git history (docs/reproducibility.md names the commits)."""
+    files = [p for p in tables.RESULTS.rglob("*") if p.is_file()]
+    assert len(files) <= 400, f"{len(files)} files under analysis/results"
+    assert sum(p.stat().st_size for p in files) <= 5_000_000
+
+
+def test_the_history_page_lists_every_committed_study_with_its_means():
+    from analysis.runs import committed_studies, study_overview
+
+    studies = committed_studies()
+    overview = study_overview(studies)
+    assert {"ablations/lrdecay-v50", "ablations/recipe-045", "train-floor"} <= set(studies)
+    row = overview[(overview.study == "lrdecay-v50") & (overview.method == "ours")].iloc[0]
+    assert (row.seeds, round(row.selected_pct, 1), round(row.final_pct, 1)) == ("18 19 20", 91.3, 83.7)  # Training
+    page = (tables.REPO / "docs" / "history.md").read_text()
+    assert all(f"| `{s.removeprefix('ablations/')}` |" in page for s in studies)
