@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.runs import sidecar, table1, train_runs
 from latent_mpc.harness.compare import format_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,6 +37,11 @@ TABLES = {
 }
 #: blocks made from the committed training studies (``analysis.runs.study_overview``), not from one comparison
 STUDY_BLOCKS = {"studies": ("docs/history.md",)}
+#: the README's methods over training seeds: row label -> the studies whose seeds it pools
+SEED_ROWS = {"ours (0.2)": ("ablations/lrdecay-v50", "ablations/lrdecay-v50-rep"),
+             "ours (0.3)": ("ablations/recipe-045",),
+             "vanilla-rl (0.2)": ("ablations/vanilla-s18-20", "ablations/vanilla-s21-23")}
+SEED_PAGES = ("README.md",)
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
 
@@ -85,6 +91,54 @@ def render_studies() -> str:
     return "\n".join(lines) + "\n"
 
 
+def seed_policies() -> pd.DataFrame:
+    """One row per policy behind :data:`SEED_ROWS`: each run's final and selected policy with its Table I
+    row (the development trials), the evaluation's command and revision, and the policy file's sha256."""
+    rows = []
+    for label, studies in SEED_ROWS.items():
+        for study in studies:
+            for name, run in train_runs(study).items():
+                for which, kind in (("policy", "final"), ("best_policy", "selected")):
+                    side = sidecar(run, which) or sidecar(run, "policy")
+                    same = side is not None and side.get("step") == (sidecar(run, "policy") or {}).get("step")
+                    r = table1(run, which)
+                    r = table1(run, "policy") if r is None and same else r
+                    if r is None:
+                        raise TableError(f"{study}/{name}: no Table I row for its {kind} policy")
+                    info = {}
+                    if "git_revision" not in r:  # a run folder: the evaluation's own record
+                        folder = "policy" if same and which == "best_policy" else which
+                        info = json.loads((run / f"table1-{folder}" / "run.json").read_text())
+                    command = r["command"] if "command" in r else json.dumps(info.get("command", []))
+                    rows.append({"row": label, "study": study, "run": name, "policy": kind,
+                                 "success_pct": r.success_pct, "collision_pct": r.collision_pct,
+                                 "timeout_pct": r.timeout_pct, "mean_speed_mps": r.mean_speed_mps,
+                                 "converged_pct": r.get("converged_pct", float("nan")), "trials": int(r.trials),
+                                 "seeds": r.seeds, "git_revision": r.get("git_revision", info.get("git_revision", "")),
+                                 "machine": info.get("machine", ""), "command": _command({"command": json.loads(command)}),
+                                 "policy_sha256": side.get("sha256", "")})
+    return pd.DataFrame(rows)
+
+
+def render_seeds() -> str:
+    """The README's block of methods over training seeds (means of :func:`seed_policies`)."""
+    t = seed_policies()
+    lines = ["Made by `make tables` from the committed studies (`analysis/results/ablations/`; every policy's "
+             "sha256 and evaluation in `MANIFEST.csv`); the development trials 1000-1099, each seed's policies "
+             "selected on validation seeds only.\n",
+             "| method (release) | studies | seeds | selected: success % (per seed) | final: success % (per seed) | "
+             "selected: collisions % | selected: speed m/s |", "|---|---|---|---|---|---|---|"]
+    for label, g in t.groupby("row", sort=False):
+        sel, fin = g[g.policy == "selected"], g[g.policy == "final"]
+        per = lambda d: " / ".join(f"{v:.0f}" for v in d.success_pct)  # noqa: E731
+        seeds = " ".join(r.rsplit("-s", 1)[1] for r in sel.run)
+        studies = ", ".join(f"`{x.removeprefix('ablations/')}`" for x in SEED_ROWS[label])
+        lines.append(f"| {label} | {studies} | {seeds} | **{sel.success_pct.mean():.1f}** ({per(sel)}) | "
+                     f"**{fin.success_pct.mean():.1f}** ({per(fin)}) | {sel.collision_pct.mean():.1f} | "
+                     f"{sel.mean_speed_mps.mean():.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def manifest() -> str:
     """MANIFEST.csv: one line per row of every table, with its provenance."""
     out = io.StringIO()
@@ -97,6 +151,11 @@ def manifest() -> str:
                         f"{r.mean_speed_mps:.2f}", "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}",
                         int(r.trials), r.seeds, f"analysis/results/{folder}/table.csv", _command(info),
                         info["git_revision"], info.get("machine", ""), info.get("policy_sha256", {}).get(r.method, "")])
+    for r in seed_policies().itertuples():
+        w.writerow([f"seeds: {r.row}, {r.run}, {r.policy}", r.run.rsplit("-s", 1)[0], f"{r.success_pct:.0f}",
+                    f"{r.collision_pct:.0f}", f"{r.timeout_pct:.0f}", f"{r.mean_speed_mps:.2f}",
+                    "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}", r.trials, r.seeds,
+                    f"analysis/results/{r.study}", r.command, r.git_revision, r.machine, r.policy_sha256])
     return out.getvalue()
 
 
@@ -116,6 +175,9 @@ def pages() -> dict[Path, str]:
         for page in shown_in:
             path = REPO / page
             out[path] = fill(out.get(path, path.read_text()), name, block)
+    for page in SEED_PAGES:
+        path = REPO / page
+        out[path] = fill(out.get(path, path.read_text()), "seeds", render_seeds())
     for name, shown_in in STUDY_BLOCKS.items():
         block = render_studies()
         for page in shown_in:

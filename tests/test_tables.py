@@ -22,6 +22,9 @@ def test_the_manifest_names_each_row_with_its_revision_machine_and_policy_hashes
         assert set(got.git_revision) == {info["git_revision"]} and set(got.machine) == {info["machine"]}
         learned = got[got.method.isin(["ours", "vanilla-rl"])]
         assert (learned.policy_sha256.str.len() == 64).all()
+    seeds = rows[rows.table.str.startswith("seeds: ")]  # the README's methods over training seeds
+    assert len(seeds) == 2 * sum(len(tables.train_runs(s)) for st in tables.SEED_ROWS.values() for s in st)
+    assert (seeds.policy_sha256.str.len() == 64).all() and (seeds.git_revision.str.len() >= 40).all()
 
 
 def test_a_block_needs_its_markers_and_a_dirty_source_is_refused(tmp_path, monkeypatch):
