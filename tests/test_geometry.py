@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from latent_mpc.sim.geometry import (Polyline, box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
-                                     project, to_frenet, to_global, unwrap, wrap_angle)
+                                     project, to_frenet, to_frenet_point, to_global, unwrap, wrap_angle)
 
 
 def ring(radius=80.0, n=120):
@@ -107,7 +107,6 @@ def test_footprint_extent():
 
 def test_the_scalar_projection_gives_the_same_bits_as_the_array_one():
     from latent_mpc.config import RoadConfig
-    from latent_mpc.sim.geometry import to_frenet_point
     from latent_mpc.sim.network import load_road, road_net
 
     line = load_road(road_net(RoadConfig())).centerline
@@ -123,3 +122,55 @@ def test_the_scalar_projection_gives_the_same_bits_as_the_array_one():
         want = [a[0] for a in to_frenet(line, X, Y, yaw, x_hint=x_hint, seg_hint=np.array([hint]))]
         assert list(to_frenet_point(line, X, Y, yaw, x_hint, hint)) == want
     assert edge_cases > 100
+
+
+def _s_route() -> Polyline:
+    """An open S-shaped route: 40 m straight, a left and a right arc of radius 60 m, 30 m straight."""
+    pts = [np.array([0.0, 0.0]), np.array([40.0, 0.0])]
+    heading, centre_turn = 0.0, [(1 / 60.0, 30), (-1 / 60.0, 30)]
+    for k, n in centre_turn:
+        for _ in range(n):
+            heading += k * 2.0
+            pts.append(pts[-1] + 2.0 * np.array([np.cos(heading), np.sin(heading)]))
+    pts.append(pts[-1] + 30.0 * np.array([np.cos(heading), np.sin(heading)]))
+    return Polyline.open(np.array(pts))
+
+
+def test_an_open_route_has_its_own_frame_and_round_trips_on_straight_and_curved_pieces():
+    straight = Polyline.open(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]]))
+    assert not straight.closed and straight.period_m == 0 and straight.length_m == 200.0
+    assert len(straight.lengths) == 2  # no closing segment
+    x, y, psi, _ = to_frenet(straight, np.array([50.0, 150.0]), np.array([1.5, -2.0]), np.array([0.1, 0.0]),
+                             x_hint=1e6)  # no lap to unwrap, whatever the hint
+    assert np.allclose(x, [50.0, 150.0]) and np.allclose(y, [1.5, -2.0]) and np.allclose(psi, [0.1, 0.0])
+    route = _s_route()
+    rng = np.random.default_rng(0)
+    xs, ys = rng.uniform(1.0, route.length_m - 1.0, 200), rng.uniform(-5.0, 5.0, 200)
+    X, Y, yaw = to_global(route, xs, ys, np.zeros(200))
+    x2, y2, psi2, seg = to_frenet(route, X, Y, yaw)
+    # exact on straight pieces; on the arcs (2 m chords turning 1/30 rad) a point up to 5 m aside may project
+    # onto the neighbouring chord: x moves by at most |y| * (1/30 rad), y by far less
+    assert np.abs(x2 - xs).max() <= 5.0 / 30.0 and np.abs(y2 - ys).max() < 1e-3
+    straight_part = xs < 39.0
+    assert np.allclose(x2[straight_part], xs[straight_part]) and np.allclose(y2[straight_part], ys[straight_part])
+    assert np.abs(psi2).max() <= 1 / 30.0 + 1e-9
+    for i in range(0, 200, 7):  # the scalar path gives the array path's bits, with a hint and without a lap
+        got = to_frenet_point(route, float(X[i]), float(Y[i]), float(yaw[i]), 0.0, int(seg[i]))
+        assert got == (float(x2[i]), float(y2[i]), float(psi2[i]), int(seg[i]))
+
+
+def test_an_open_route_extends_beyond_its_ends_and_offsets_open():
+    route = _s_route()
+    end = route.points[-1]
+    ahead = end + 10.0 * route.vectors[-1] / route.lengths[-1]  # 10 m past the end, on the extension
+    x, y, _, _ = to_frenet(route, ahead[:1], ahead[1:], np.zeros(1))
+    assert np.isclose(x[0], route.length_m + 10.0) and abs(y[0]) < 1e-9
+    back = route.points[0] - np.array([5.0, -1.0])  # 5 m before the start, 1 m to the left
+    x, y, _, _ = to_frenet(route, back[:1], back[1:], np.zeros(1))
+    assert np.isclose(x[0], -5.0) and np.isclose(y[0], 1.0)
+    X, Y, _ = to_global(route, np.array([route.length_m + 10.0, -5.0]), np.array([0.0, 1.0]), np.zeros(2))
+    assert np.allclose([X[0], Y[0]], ahead) and np.allclose([X[1], Y[1]], back)
+    left = route.offset(3.5)
+    assert not left.closed and len(left.points) == len(route.points)
+    _, y_left, _, _ = to_frenet(route, left.points[:, 0], left.points[:, 1], np.zeros(len(left.points)))
+    assert np.allclose(y_left, 3.5, atol=1e-6)

@@ -1,9 +1,10 @@
 """Road geometry as pure functions over arrays: the centerline frame T of Section III and boxes.
 
-The reference centerline is a closed polyline. ``x`` is the arclength along it, unwrapped across laps
-against a hint (the previous x), ``y`` the signed lateral offset (positive to the left of the
-driving direction) and ``psi`` the heading relative to the local tangent. Both directions are exact
-on the polyline: the projection is the paper's argmin (eq. 4) over straight segments.
+The reference centerline is a polyline, closed (a ring: ``x`` is unwrapped across laps against a hint, the
+previous x) or open (a route: ``x`` runs from 0 at its first vertex; beyond either end the frame extends
+along the end segments). ``y`` is the signed lateral offset (positive to the left of the driving direction)
+and ``psi`` the heading relative to the local tangent. Both directions are exact on the polyline: the
+projection is the paper's argmin (eq. 4) over straight segments.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 @dataclass(frozen=True)
 class Polyline:
-    """A closed polyline (the first vertex is not repeated at the end), with per-segment data."""
+    """A closed polyline (the first vertex is not repeated at the end; its last segment closes the loop) or an
+    open one (:meth:`open`: a segment between each pair of consecutive vertices), with per-segment data."""
 
     points: np.ndarray  # (M, 2) vertices [m]
     starts: np.ndarray  # (M, 2) segment start points [m]
@@ -34,6 +36,7 @@ class Polyline:
     normals: np.ndarray  # (M, 2) unit left normals
     length_m: float  # total length [m]
     len2: np.ndarray  # (M,) squared segment lengths [m^2]
+    closed: bool = True  # False: an open route (M vertices, M - 1 segments)
 
     @staticmethod
     def closed(points: np.ndarray) -> "Polyline":
@@ -52,11 +55,35 @@ class Polyline:
         s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
         return Polyline(pts, pts.copy(), vec, lengths, s0, tangent, normals, float(lengths.sum()), lengths**2)
 
+    @staticmethod
+    def open(points: np.ndarray) -> "Polyline":
+        """Build an open route from its vertices in driving order (repeated vertices dropped)."""
+        pts = np.asarray(points, dtype=float)
+        pts = pts[np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]]
+        if len(pts) < 2:
+            raise ValueError("an open polyline needs at least 2 distinct vertices")
+        vec = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(vec, axis=1)
+        normals = np.stack([-vec[:, 1], vec[:, 0]], axis=1) / lengths[:, None]
+        s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
+        return Polyline(pts, pts[:-1].copy(), vec, lengths, s0, np.arctan2(vec[:, 1], vec[:, 0]), normals,
+                        float(lengths.sum()), lengths**2, closed=False)
+
+    @property
+    def period_m(self) -> float:
+        """The arclength after which x repeats: the loop's length, 0 for an open route [m]."""
+        return self.length_m if self.closed else 0.0
+
     def offset(self, d_m: float) -> "Polyline":
-        """The parallel closed polyline at lateral offset d (left positive) with mitred corners."""
-        n_prev = np.roll(self.normals, 1, axis=0)
-        miter = (self.normals + n_prev) / (1.0 + np.sum(self.normals * n_prev, axis=1))[:, None]
-        return Polyline.closed(self.points + d_m * miter)
+        """The parallel polyline at lateral offset d (left positive) with mitred corners (an open one's ends
+        are offset along their own segment's normal)."""
+        if self.closed:
+            n_prev = np.roll(self.normals, 1, axis=0)
+            miter = (self.normals + n_prev) / (1.0 + np.sum(self.normals * n_prev, axis=1))[:, None]
+            return Polyline.closed(self.points + d_m * miter)
+        n_in, n_out = np.vstack([self.normals[:1], self.normals]), np.vstack([self.normals, self.normals[-1:]])
+        miter = (n_in + n_out) / (1.0 + np.sum(n_in * n_out, axis=1))[:, None]
+        return Polyline.open(self.points + d_m * miter)
 
     @cached_property
     def columns(self) -> tuple[list[float], ...]:
@@ -85,11 +112,16 @@ def project(line: Polyline, xy: np.ndarray, seg_hint: np.ndarray | None = None,
         cand = np.broadcast_to(np.arange(m), (len(q), m))
         px, py, vx, vy, l2 = line.starts[:, 0], line.starts[:, 1], line.vectors[:, 0], line.vectors[:, 1], line.len2
     else:
-        cand = (np.asarray(seg_hint).reshape(-1, 1) + np.arange(-window, window + 1)) % m
+        cand = np.asarray(seg_hint).reshape(-1, 1) + np.arange(-window, window + 1)
+        cand = cand % m if line.closed else np.clip(cand, 0, m - 1)
         px, py = line.starts[cand, 0], line.starts[cand, 1]
         vx, vy, l2 = line.vectors[cand, 0], line.vectors[cand, 1], line.len2[cand]
     rx, ry = q[:, :1] - px, q[:, 1:] - py
-    t = np.clip((rx * vx + ry * vy) / l2, 0.0, 1.0)
+    t = (rx * vx + ry * vy) / l2
+    if line.closed:
+        t = np.clip(t, 0.0, 1.0)
+    else:  # an open route's frame extends beyond its ends along the end segments
+        t = np.clip(t, np.where(cand == 0, -np.inf, 0.0), np.where(cand == m - 1, np.inf, 1.0))
     dx, dy = rx - t * vx, ry - t * vy
     j = np.argmin(dx * dx + dy * dy, axis=1)
     k = np.arange(len(q))
@@ -110,9 +142,12 @@ def project(line: Polyline, xy: np.ndarray, seg_hint: np.ndarray | None = None,
     return s, y, seg
 
 
-def unwrap(s: np.ndarray | float, x_hint: np.ndarray | float, length_m: float) -> np.ndarray:
-    """The lap-unwrapped arclength equal to s modulo length_m that lies closest to x_hint [m]."""
-    return s + length_m * np.round((np.asarray(x_hint) - s) / length_m)
+def unwrap(s: np.ndarray | float, x_hint: np.ndarray | float, period_m: float) -> np.ndarray:
+    """The lap-unwrapped arclength equal to s modulo period_m that lies closest to x_hint; s itself when the
+    period is 0 (an open route: :attr:`Polyline.period_m`) [m]."""
+    if period_m == 0:
+        return np.asarray(s, dtype=float)
+    return s + period_m * np.round((np.asarray(x_hint) - s) / period_m)
 
 
 def to_frenet(line: Polyline, X: np.ndarray, Y: np.ndarray, yaw: np.ndarray,
@@ -123,17 +158,18 @@ def to_frenet(line: Polyline, X: np.ndarray, Y: np.ndarray, yaw: np.ndarray,
     """
     X, Y, yaw = np.atleast_1d(X), np.atleast_1d(Y), np.atleast_1d(yaw)
     s, y, seg = project(line, np.column_stack([X, Y]), seg_hint)
-    return unwrap(s, x_hint, line.length_m), y, wrap_angle(yaw - line.tangent_rad[seg]), seg
+    return unwrap(s, x_hint, line.period_m), y, wrap_angle(yaw - line.tangent_rad[seg]), seg
 
 
 def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: float,
                     seg_hint: int, window: int = 6) -> tuple[float, float, float, int]:
     """:func:`to_frenet` of one pose with a segment hint, in plain floats: the same operations in the
     same order, so the same bits, at a fraction of the cost (the ego's projection every step).
-    Falls back to :func:`to_frenet` when the best segment lies on the window's edge."""
+    Falls back to :func:`to_frenet` when the best segment lies on the window's edge (or, on an open route,
+    the window reaches an end)."""
     px, py, vx, vy, l2, s0, lengths, nx, ny, tangent = line.columns
     m = len(l2)
-    if 2 * window + 1 >= m:
+    if 2 * window + 1 >= m or not (line.closed or window <= seg_hint < m - window):
         x, y, psi, seg = to_frenet(line, X, Y, yaw, x_hint, np.array([seg_hint]))
         return float(x[0]), float(y[0]), float(psi[0]), int(seg[0])
     best, bj = math.inf, 0
@@ -150,8 +186,8 @@ def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: floa
         return float(x[0]), float(y[0]), float(psi[0]), int(seg[0])
     k = (seg_hint - window + bj) % m
     s = s0[k] + bt * lengths[k]
-    L = line.length_m
-    x = s + L * round((x_hint - s) / L)
+    L = line.period_m
+    x = s + L * round((x_hint - s) / L) if L else s
     psi = (yaw - tangent[k] + math.pi) % (2.0 * math.pi) - math.pi
     return x, bdx * nx[k] + bdy * ny[k], psi, k
 
@@ -159,7 +195,7 @@ def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: floa
 def to_global(line: Polyline, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """T^-1(x, y, psi) -> (X, Y, Psi): centerline-frame poses back to global [m, m, rad]."""
     x, y, psi = np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(psi)
-    s = np.mod(x, line.length_m)
+    s = np.mod(x, line.length_m) if line.closed else x  # an open route extends along its end segments
     seg = np.clip(np.searchsorted(line.s0, s, side="right") - 1, 0, len(line.s0) - 1)
     frac = (s - line.s0[seg]) / line.lengths[seg]
     p = line.starts[seg] + frac[:, None] * line.vectors[seg] + y[:, None] * line.normals[seg]

@@ -35,7 +35,7 @@ def returns_in_frame(ranges_m: np.ndarray, rel_angles_rad: np.ndarray, range_m: 
     px = X + mount_x_m * np.cos(yaw) + ranges_m[hit] * np.cos(a)
     py = Y + mount_x_m * np.sin(yaw) + ranges_m[hit] * np.sin(a)
     s, y, _ = project(line, np.column_stack([px, py]))
-    return np.column_stack([unwrap(s, ego_x_m, line.length_m), y])
+    return np.column_stack([unwrap(s, ego_x_m, line.period_m), y])
 
 
 def objects(points: np.ndarray, half_width_m: float, ego_xy: np.ndarray, gap_m: float = 1.5,
