@@ -138,7 +138,7 @@ def _s_route() -> Polyline:
 
 def test_an_open_route_has_its_own_frame_and_round_trips_on_straight_and_curved_pieces():
     straight = Polyline.open(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]]))
-    assert not straight.closed and straight.period_m == 0 and straight.length_m == 200.0
+    assert not straight.loop and straight.period_m == 0 and straight.length_m == 200.0
     assert len(straight.lengths) == 2  # no closing segment
     x, y, psi, _ = to_frenet(straight, np.array([50.0, 150.0]), np.array([1.5, -2.0]), np.array([0.1, 0.0]),
                              x_hint=1e6)  # no lap to unwrap, whatever the hint
@@ -171,6 +171,6 @@ def test_an_open_route_extends_beyond_its_ends_and_offsets_open():
     X, Y, _ = to_global(route, np.array([route.length_m + 10.0, -5.0]), np.array([0.0, 1.0]), np.zeros(2))
     assert np.allclose([X[0], Y[0]], ahead) and np.allclose([X[1], Y[1]], back)
     left = route.offset(3.5)
-    assert not left.closed and len(left.points) == len(route.points)
+    assert not left.loop and len(left.points) == len(route.points)
     _, y_left, _, _ = to_frenet(route, left.points[:, 0], left.points[:, 1], np.zeros(len(left.points)))
     assert np.allclose(y_left, 3.5, atol=1e-6)

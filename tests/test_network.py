@@ -47,3 +47,57 @@ def test_missing_and_non_road_nets(tmp_path):
                     "-o", str(tmp_path / "line.net.xml")], check=True, capture_output=True)
     with pytest.raises(NetError, match="not a single ring"):
         load_road(tmp_path / "line.net.xml")
+
+
+LANEDROP = [(300.0, 0.0, 3), (300.0, 0.0, 2)]
+MERGE = [(250.0, 0.0, 3), (150.0, 0.0, 4), (300.0, 1 / 150.0, 3)]  # an acceleration lane, then a left bend
+
+
+def test_an_open_route_with_a_lane_drop_has_its_lane_sets_and_boundaries_along_x(tmp_path):
+    import numpy as np
+
+    from latent_mpc.sim.network import build_route, load_route
+
+    net = build_route("drop", LANEDROP, 3.5, 3.0, out_dir=tmp_path)
+    again = build_route("drop", LANEDROP, 3.5, 3.0, out_dir=tmp_path / "again")
+    assert net.read_bytes() == again.read_bytes()  # a byte-identical rebuild
+    preflight(net)
+    road = load_route(net, ["e0", "e1"])
+    assert not road.closed and road.lanes == 3 and road.lane_width_m == 3.5
+    assert road.lane_sets[0] == (0.0, 3) and road.lane_sets[1][1] == 2 and 296 < road.lane_sets[1][0] < 305
+    x = np.array([10.0, 250.0, 350.0, 590.0])
+    right, left = road.bounds_at(x)
+    assert np.allclose(left, 5.25) and np.allclose(right, [-5.25, -5.25, -1.75, -1.75])  # the right lane ended
+    assert road.lane_center_y(0, 10.0) == -3.5 and road.lane_center_y(0, 400.0) == 0.0  # lane 0 is the next one
+    assert abs(road.centerline.length_m - 600.0) < 1.0
+    outer, inner = road.boundaries()
+    from latent_mpc.sim.geometry import to_frenet
+
+    _, y_out, _, _ = to_frenet(road.centerline, outer.points[:, 0], outer.points[:, 1], np.zeros(len(outer.points)))
+    s_out = to_frenet(road.centerline, outer.points[:, 0], outer.points[:, 1], np.zeros(len(outer.points)))[0]
+    assert np.allclose(y_out[s_out < 290], -5.25) and np.allclose(y_out[s_out > 310], -1.75)
+    _, y_in, _, _ = to_frenet(road.centerline, inner.points[:, 0], inner.points[:, 1], np.zeros(len(inner.points)))
+    assert np.allclose(y_in, 5.25, atol=1e-6)
+
+
+def test_a_merge_feeds_an_acceleration_lane_from_its_on_ramp_and_bad_routes_are_refused(tmp_path):
+    import numpy as np
+    import sumolib
+
+    from latent_mpc.sim.network import build_route, load_route
+
+    net = build_route("merge", MERGE, 3.5, 3.0, ramp=(1, 150.0, 20.0), out_dir=tmp_path)
+    preflight(net)
+    road = load_route(net, ["e0", "e1", "e2"])
+    assert [n for _, n in road.lane_sets] == [3, 4, 3]
+    right, _ = road.bounds_at(np.array([100.0, 320.0, 600.0]))
+    assert np.allclose(right, [-5.25, -8.75, -5.25])  # the acceleration lane on the right, then gone
+    ramp = sumolib.net.readNet(str(net)).getEdge("ramp")
+    to = [(c.getTo().getID(), c.getToLane().getIndex()) for cs in ramp.getOutgoing().values() for c in cs]
+    assert to == [("e1", 0)]  # the ramp feeds the acceleration lane
+    with pytest.raises(NetError, match="'e2' does not follow 'e0'"):
+        load_route(net, ["e0", "e2"])
+    with pytest.raises(NetError, match="'e9' is not in"):
+        load_route(net, ["e0", "e9"])
+    with pytest.raises(NetError, match="one lane more"):
+        build_route("bad", LANEDROP, 3.5, 3.0, ramp=(1, 100.0, 10.0), out_dir=tmp_path)

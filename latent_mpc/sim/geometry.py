@@ -36,7 +36,7 @@ class Polyline:
     normals: np.ndarray  # (M, 2) unit left normals
     length_m: float  # total length [m]
     len2: np.ndarray  # (M,) squared segment lengths [m^2]
-    closed: bool = True  # False: an open route (M vertices, M - 1 segments)
+    loop: bool = True  # False: an open route (M vertices, M - 1 segments)
 
     @staticmethod
     def closed(points: np.ndarray) -> "Polyline":
@@ -67,17 +67,17 @@ class Polyline:
         normals = np.stack([-vec[:, 1], vec[:, 0]], axis=1) / lengths[:, None]
         s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
         return Polyline(pts, pts[:-1].copy(), vec, lengths, s0, np.arctan2(vec[:, 1], vec[:, 0]), normals,
-                        float(lengths.sum()), lengths**2, closed=False)
+                        float(lengths.sum()), lengths**2, loop=False)
 
     @property
     def period_m(self) -> float:
         """The arclength after which x repeats: the loop's length, 0 for an open route [m]."""
-        return self.length_m if self.closed else 0.0
+        return self.length_m if self.loop else 0.0
 
     def offset(self, d_m: float) -> "Polyline":
         """The parallel polyline at lateral offset d (left positive) with mitred corners (an open one's ends
         are offset along their own segment's normal)."""
-        if self.closed:
+        if self.loop:
             n_prev = np.roll(self.normals, 1, axis=0)
             miter = (self.normals + n_prev) / (1.0 + np.sum(self.normals * n_prev, axis=1))[:, None]
             return Polyline.closed(self.points + d_m * miter)
@@ -113,12 +113,12 @@ def project(line: Polyline, xy: np.ndarray, seg_hint: np.ndarray | None = None,
         px, py, vx, vy, l2 = line.starts[:, 0], line.starts[:, 1], line.vectors[:, 0], line.vectors[:, 1], line.len2
     else:
         cand = np.asarray(seg_hint).reshape(-1, 1) + np.arange(-window, window + 1)
-        cand = cand % m if line.closed else np.clip(cand, 0, m - 1)
+        cand = cand % m if line.loop else np.clip(cand, 0, m - 1)
         px, py = line.starts[cand, 0], line.starts[cand, 1]
         vx, vy, l2 = line.vectors[cand, 0], line.vectors[cand, 1], line.len2[cand]
     rx, ry = q[:, :1] - px, q[:, 1:] - py
     t = (rx * vx + ry * vy) / l2
-    if line.closed:
+    if line.loop:
         t = np.clip(t, 0.0, 1.0)
     else:  # an open route's frame extends beyond its ends along the end segments
         t = np.clip(t, np.where(cand == 0, -np.inf, 0.0), np.where(cand == m - 1, np.inf, 1.0))
@@ -169,7 +169,7 @@ def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: floa
     the window reaches an end)."""
     px, py, vx, vy, l2, s0, lengths, nx, ny, tangent = line.columns
     m = len(l2)
-    if 2 * window + 1 >= m or not (line.closed or window <= seg_hint < m - window):
+    if 2 * window + 1 >= m or not (line.loop or window <= seg_hint < m - window):
         x, y, psi, seg = to_frenet(line, X, Y, yaw, x_hint, np.array([seg_hint]))
         return float(x[0]), float(y[0]), float(psi[0]), int(seg[0])
     best, bj = math.inf, 0
@@ -195,7 +195,7 @@ def to_frenet_point(line: Polyline, X: float, Y: float, yaw: float, x_hint: floa
 def to_global(line: Polyline, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """T^-1(x, y, psi) -> (X, Y, Psi): centerline-frame poses back to global [m, m, rad]."""
     x, y, psi = np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(psi)
-    s = np.mod(x, line.length_m) if line.closed else x  # an open route extends along its end segments
+    s = np.mod(x, line.length_m) if line.loop else x  # an open route extends along its end segments
     seg = np.clip(np.searchsorted(line.s0, s, side="right") - 1, 0, len(line.s0) - 1)
     frac = (s - line.s0[seg]) / line.lengths[seg]
     p = line.starts[seg] + frac[:, None] * line.vectors[seg] + y[:, None] * line.normals[seg]

@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from latent_mpc.config import RoadConfig, Scenario, load_scenario
-from latent_mpc.sim.geometry import Polyline
+from latent_mpc.sim.geometry import Polyline, project, to_global
 
 NETS_DIR = Path(__file__).resolve().parents[2] / "sumo_nets"
 EDGE_COUNT = 4  # the ring is split into 4 edges (SUMO needs distinct from/to nodes)
@@ -70,8 +70,17 @@ def course_points(half: Sequence[tuple[float, float]], step_m: float) -> np.ndar
     turn = sum(length * k for length, k in half)
     if not math.isclose(turn, math.pi, abs_tol=1e-3):
         raise NetError(f"scenario course: its first half turns by {math.degrees(turn):.3f} deg, not 180")
-    pts, heading = [np.zeros(2)], 0.0
-    for length, k in half:
+    pts, _ = _integrate([np.zeros(2)], 0.0, half, step_m)
+    first = np.array(pts)
+    centre = 0.5 * (first[0] + first[-1])
+    return np.vstack([first, (2 * centre - first)[1:-1]])
+
+
+def _integrate(pts: list[np.ndarray], heading: float, pieces: Sequence[tuple[float, float]],
+               step_m: float) -> tuple[list[np.ndarray], float]:
+    """``pts`` continued along pieces (length [m], curvature [1/m]) in chords of at most ``step_m`` from the
+    last point at ``heading`` [rad]; the points and the final heading."""
+    for length, k in pieces:
         n = max(1, math.ceil(length / step_m))
         for _ in range(n):
             ds = length / n
@@ -79,9 +88,7 @@ def course_points(half: Sequence[tuple[float, float]], step_m: float) -> np.ndar
             chord = ds if k == 0 else 2.0 * math.sin(0.5 * k * ds) / k
             pts.append(pts[-1] + chord * np.array([math.cos(mid), math.sin(mid)]))
             heading += k * ds
-    first = np.array(pts)
-    centre = 0.5 * (first[0] + first[-1])
-    return np.vstack([first, (2 * centre - first)[1:-1]])
+    return pts, heading
 
 
 def write_course_xml(stem: str, half: Sequence[tuple[float, float]], road: RoadConfig,
@@ -110,6 +117,61 @@ def _write_plain_xml(stem: Path, pieces: list[np.ndarray], road: RoadConfig) -> 
     return nod_path, edg_path
 
 
+def write_route_xml(stem: Path, pieces: Sequence[tuple[float, float, int]], lane_width_m: float,
+                    step_m: float, ramp: tuple[int, float, float] | None = None) -> tuple[Path, Path, Path]:
+    """Plain node, edge and connection XML of an open road from the origin heading east: edge ``e<k>`` per
+    piece (length [m], curvature [1/m], lanes), its shape the road's left boundary and its lanes spread to
+    the right (a lane count that changes adds or drops lanes on the right: a lane drop, an acceleration
+    lane), consecutive edges' lanes joined from the left. ``ramp`` (piece index, length [m], lateral offset
+    [m]): a one-lane straight on-ramp ``ramp`` that ends at that piece's start beside the road's right
+    boundary and feeds its rightmost lane (the piece must have one lane more than the one before)."""
+    pts, heading, nodes, shapes = [np.zeros(2)], 0.0, [np.zeros(2)], []
+    for length, k, _ in pieces:
+        first = len(pts) - 1
+        pts, heading = _integrate(pts, heading, [(length, k)], step_m)
+        shapes.append(np.array(pts[first:]))
+        nodes.append(pts[-1])
+    nod, edg, con = ET.Element("nodes"), ET.Element("edges"), ET.Element("connections")
+    for i, p in enumerate(nodes):
+        ET.SubElement(nod, "node", id=f"n{i}", x=f"{p[0]:.6f}", y=f"{p[1]:.6f}", type="priority")
+    for i, ((_, _, lanes), shape) in enumerate(zip(pieces, shapes)):
+        ET.SubElement(edg, "edge", id=f"e{i}", attrib={"from": f"n{i}", "to": f"n{i + 1}"}, numLanes=str(lanes),
+                      width=f"{lane_width_m}", speed="10.0", spreadType="right",
+                      shape=" ".join(f"{x:.6f},{y:.6f}" for x, y in shape))
+    for i in range(len(pieces) - 1):
+        a, b = pieces[i][2], pieces[i + 1][2]
+        for j in range(min(a, b)):  # joined from the left; a lane beyond the next edge's ends here
+            ET.SubElement(con, "connection", attrib={"from": f"e{i}", "to": f"e{i + 1}", "fromLane": str(a - 1 - j),
+                                                     "toLane": str(b - 1 - j)})
+    if ramp is not None:
+        into, length, offset = ramp
+        if not 0 < into < len(pieces) or pieces[into][2] != pieces[into - 1][2] + 1:
+            raise NetError(f"scenario route: the ramp feeds piece {into}, which needs one lane more than the one "
+                           "before it")
+        start, end = shapes[into][0], shapes[into][1]
+        t = (end - start) / np.linalg.norm(end - start)
+        right = np.array([t[1], -t[0]])
+        join = start + right * pieces[into - 1][2] * lane_width_m  # the main road's right boundary
+        origin = join - t * length + right * offset
+        ET.SubElement(nod, "node", id="r0", x=f"{origin[0]:.6f}", y=f"{origin[1]:.6f}", type="priority")
+        ET.SubElement(edg, "edge", id="ramp", attrib={"from": "r0", "to": f"n{into}"}, numLanes="1",
+                      width=f"{lane_width_m}", speed="10.0", spreadType="right",
+                      shape=f"{origin[0]:.6f},{origin[1]:.6f} {join[0]:.6f},{join[1]:.6f}")
+        ET.SubElement(con, "connection", attrib={"from": "ramp", "to": f"e{into}", "fromLane": "0", "toLane": "0"})
+    paths = tuple(Path(f"{stem}.{kind}.xml") for kind in ("nod", "edg", "con"))
+    for tree, path in zip((nod, edg, con), paths):
+        ET.ElementTree(tree).write(path, xml_declaration=True, encoding="UTF-8")
+    return paths
+
+
+def build_route(stem: str, pieces: Sequence[tuple[float, float, int]], lane_width_m: float, step_m: float,
+                ramp: tuple[int, float, float] | None = None, out_dir: Path = NETS_DIR) -> Path:
+    """Plain XML and net of an open road (:func:`write_route_xml`); returns the .net.xml path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    nod, edg, con = write_route_xml(out_dir / stem, pieces, lane_width_m, step_m, ramp)
+    return netconvert(nod, edg, out_dir / f"{stem}.net.xml", con)
+
+
 def build_ring(road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     """Run netconvert on the ring's node/edge XML; returns the .net.xml path."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -117,11 +179,12 @@ def build_ring(road: RoadConfig, out_dir: Path = NETS_DIR) -> Path:
     return netconvert(nod, edg, out_dir / f"{ring_stem(road)}.net.xml")
 
 
-def netconvert(nod: Path, edg: Path, net: Path) -> Path:
-    """Build ``net`` from plain node/edge XML with the wheel's netconvert, byte-identically (no time stamp)."""
+def netconvert(nod: Path, edg: Path, net: Path, con: Path | None = None) -> Path:
+    """Build ``net`` from plain node/edge (and connection) XML with the wheel's netconvert, byte-identically
+    (no time stamp)."""
     cmd = [sumo_binary("netconvert"), "--node-files", str(nod), "--edge-files", str(edg), "-o", str(net),
            "--offset.disable-normalization", "true", "--no-turnarounds", "true", "--junctions.corner-detail", "0",
-           "--no-warnings", "true", "--output.street-names", "false"]
+           "--no-warnings", "true", "--output.street-names", "false"] + (["--connection-files", str(con)] if con else [])
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise NetError(f"netconvert failed for {net}: {res.stderr.strip()[-2000:]}")
@@ -191,29 +254,60 @@ def preflight(net: Path, routes: Path | None = None, timeout_s: float = 60.0) ->
 
 @dataclass(frozen=True)
 class Road:
-    """The ring as read from a net: edge order, centerline, boundaries and lane geometry."""
+    """A road as read from a net: the ring, or an open route (:func:`load_route`) whose lane count may change
+    along it; edge order, centerline (the frame's reference line), boundaries and lane geometry."""
 
     net_file: Path
-    edges: tuple[str, ...]  # ring order, following the driving direction
+    edges: tuple[str, ...]  # route order, following the driving direction
     edge_starts_m: tuple[float, ...]  # centerline arclength where each edge begins [m]
     edge_lengths_m: tuple[float, ...]  # per edge, along the centerline, without junctions [m]
-    lanes: int
+    lanes: int  # the reference lane count: the ring's, or an open route's first edge's
     lane_width_m: float
-    centerline: Polyline  # the reference path P_ref (road centre)
-    lane_lengths_m: tuple[tuple[float, ...], ...]  # [edge][lane] SUMO lane lengths
+    centerline: Polyline  # the reference path P_ref (the ring's centre; a route's first edge's centre, extended)
+    lane_sets: tuple[tuple[float, int], ...] = ()  # (x where it begins [m], lanes) along an open route
+    lane_lengths_m: tuple[tuple[float, ...], ...] = ()  # [edge][lane] SUMO lane lengths
+
+    @property
+    def closed(self) -> bool:
+        """Whether the road is a loop (the ring) rather than an open route."""
+        return self.centerline.loop
 
     @property
     def half_width_m(self) -> float:
-        """|y| of the road boundaries in the centerline frame [m]."""
+        """|y| of the reference lanes' boundaries in the centerline frame [m]."""
         return self.lanes * self.lane_width_m / 2.0
 
-    def lane_center_y(self, lane: int) -> float:
-        """y of lane `lane`'s centre (lane 0 is the rightmost, i.e. outermost on a CCW ring) [m]."""
-        return -self.half_width_m + (lane + 0.5) * self.lane_width_m
+    def lanes_at(self, x_m: np.ndarray | float) -> np.ndarray:
+        """The number of lanes at x (the ring's everywhere) [-]."""
+        x = np.asarray(x_m, dtype=float)
+        if not self.lane_sets:
+            return np.full(x.shape, self.lanes)
+        starts, counts = np.array([a for a, _ in self.lane_sets]), np.array([n for _, n in self.lane_sets])
+        return counts[np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(counts) - 1)]
+
+    def bounds_at(self, x_m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """(right, left) boundary y at x: the lanes are stacked from the left boundary, which is the
+        reference lanes' (a lane added or dropped is on the right) [m]."""
+        left = np.full(np.shape(x_m), self.half_width_m)
+        return left - self.lanes_at(x_m) * self.lane_width_m, left
+
+    def lane_center_y(self, lane: int, x_m: float | None = None) -> float:
+        """y of lane `lane`'s centre (lane 0 is the rightmost, i.e. outermost on a CCW ring), at x on an open
+        route whose lane count changes [m]."""
+        if x_m is None or not self.lane_sets:
+            return -self.half_width_m + (lane + 0.5) * self.lane_width_m
+        return float(self.bounds_at(x_m)[0]) + (lane + 0.5) * self.lane_width_m
 
     def boundaries(self) -> tuple[Polyline, Polyline]:
-        """(right/outer, left/inner) road boundary polylines."""
-        return self.centerline.offset(-self.half_width_m), self.centerline.offset(self.half_width_m)
+        """(right/outer, left/inner) road boundary polylines; an open route's right one steps where a lane
+        begins or ends."""
+        if self.closed:
+            return self.centerline.offset(-self.half_width_m), self.centerline.offset(self.half_width_m)
+        line = self.centerline
+        x = np.unique(np.r_[line.s0, line.length_m, [a for a, _ in self.lane_sets[1:]]])
+        x = np.sort(np.r_[x, [a - 1e-3 for a, _ in self.lane_sets[1:]]])  # the step, 1 mm long
+        X, Y, _ = to_global(line, x, self.bounds_at(x)[0], np.zeros(len(x)))
+        return Polyline.open(np.column_stack([X, Y])), line.offset(self.half_width_m)
 
     def lane_position(self, s_m: float, lane: int) -> tuple[int, float]:
         """(ring-edge index, SUMO lane position [m]) of centerline arclength s on a lane.
@@ -267,4 +361,45 @@ def load_road(net: Path) -> Road:
     gaps = [float(np.linalg.norm(pts[(i + 1) % len(pts)][0] - pts[i][-1])) for i in range(len(pts))]
     starts = tuple(float(v) for v in np.r_[0.0, np.cumsum(np.add(lens, gaps))[:-1]])
     lane_lengths = tuple(tuple(float(ln.getLength()) for ln in e.getLanes()) for e in order)
-    return Road(Path(net), tuple(e.getID() for e in order), starts, tuple(lens), lanes, width, line, lane_lengths)
+    return Road(Path(net), tuple(e.getID() for e in order), starts, tuple(lens), lanes, width, line,
+                lane_lengths_m=lane_lengths)
+
+
+def load_route(net: Path, route: Sequence[str]) -> Road:
+    """Read an open route of ``net``'s edges (each the successor of the one before) as a :class:`Road`: its
+    left boundary from each edge's leftmost lane, the reference line its first edge's lanes' centre, the lane
+    sets along it; NetError naming the edge when the route is not connected, names an edge the net lacks or
+    mixes lane widths."""
+    import sumolib
+
+    try:
+        n = sumolib.net.readNet(str(net))
+    except Exception as exc:
+        raise NetError(f"cannot parse {net}: {exc}") from exc
+    if not route:
+        raise NetError(f"{net}: the route names no edge")
+    edges = []
+    for eid in route:
+        if not n.hasEdge(eid):
+            raise NetError(f"scenario route: edge {eid!r} is not in {net}")
+        e = n.getEdge(eid)
+        if edges and e not in edges[-1].getOutgoing():
+            raise NetError(f"scenario route: edge {eid!r} does not follow {edges[-1].getID()!r} in {net}")
+        edges.append(e)
+    widths = {round(float(ln.getWidth()), 2) for e in edges for ln in e.getLanes()}
+    if len(widths) != 1:
+        raise NetError(f"{net}: the route's lanes have different widths {sorted(widths)}")
+    width = widths.pop()
+    left = [Polyline.open(np.array(e.getLanes()[-1].getShape())).offset(width / 2).points for e in edges]
+    boundary = Polyline.open(np.concatenate(left))  # junction gaps are straight pieces
+    ref = edges[0].getLaneNumber()
+    line = boundary.offset(-ref * width / 2)
+    starts = [float(project(line, piece[:1])[0][0]) for piece in left]
+    starts[0] = 0.0
+    ends = [float(project(line, piece[-1:])[0][0]) for piece in left]
+    sets: list[tuple[float, int]] = []
+    for start, e in zip(starts, edges):
+        if not sets or sets[-1][1] != e.getLaneNumber():
+            sets.append((start, e.getLaneNumber()))
+    return Road(Path(net), tuple(route), tuple(starts), tuple(b - a for a, b in zip(starts, ends)), ref, width, line,
+                tuple(sets), tuple(tuple(float(ln.getLength()) for ln in e.getLanes()) for e in edges))
