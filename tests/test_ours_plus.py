@@ -107,3 +107,10 @@ def test_ours_plus_trains_and_its_policy_drives_in_compare(tmp_path):
         from latent_mpc.deploy.export import export
 
         export(run / "policy.pt", tmp_path / "exp", "ours-plus")
+    steps = pd.read_parquet(out / "steps.parquet").dropna(subset=["perceived"])  # what its constraints saw
+    assert len(steps) > 20 and (steps.seen_X.map(len) == steps.perceived).all()
+    from latent_mpc.harness.render import EpisodeLog, render_png
+
+    row = steps[steps.perceived > 0].iloc[0]  # a frame with perceived objects renders them (dashed boxes)
+    png = render_png(EpisodeLog(out, int(row.episode), "ours-plus"), float(row.t), tmp_path / "seen.png")
+    assert png.stat().st_size > 10_000

@@ -2,8 +2,8 @@
 
 Reads only a run directory's logs (steps.parquet, vehicles.parquet, config.json), like the paper's
 Figs. 3-6: the ego in red, participants coloured by type, lidar beams and hits, the MPC's predicted
-trajectory and the learned reference x_ref as a red waypoint, a camera following the ego and an
-inset of the whole ring.
+trajectory and the learned reference x_ref as a red waypoint, ours-plus' perceived objects (the boxes its
+MPC keeps clear of) dashed, a camera following the ego and an inset of the whole ring.
 """
 
 from __future__ import annotations
@@ -96,6 +96,10 @@ def draw_frame(ax, log: EpisodeLog, row: pd.Series, window_m: float = 60.0, lida
             ax.plot([X, x1], [Y, y1], color="#ff9896", lw=0.3, alpha=0.6, zorder=2)
         hit = d < log.range_m - 1e-6
         ax.scatter(hx[hit], hy[hit], s=4, color="#8c564b", zorder=5)
+    if "seen_X" in row and row.seen_X is not None and len(row.seen_X):  # what ours-plus' constraints kept clear of
+        for sx, sy, syaw, sl, sw in zip(row.seen_X, row.seen_Y, row.seen_yaw, row.seen_length, row.seen_width):
+            ax.add_patch(Polygon(box_corners(np.array([sx, sy, syaw, sl, sw]))[0], closed=True, fill=False,
+                                 edgecolor="#1f77b4", lw=1.0, ls="--", zorder=5))
     if "plan_X" in row and row.plan_X is not None and len(row.plan_X):
         ax.plot(row.plan_X, row.plan_Y, color="#1f77b4", lw=1.5, zorder=5, label="MPC plan")
     if "X_ref" in row and np.isfinite(row.X_ref):

@@ -38,3 +38,13 @@ def mpc_log(road: Road, sol: MPCSolution | None, source: str, nonfinite: bool = 
         PX, PY, _ = to_global(line, sol.x[:, 0], sol.x[:, 1], sol.x[:, 2])
         out.update(plan_X=PX.tolist(), plan_Y=PY.tolist())
     return out
+
+
+def perceived_log(road: Road, seen: np.ndarray) -> dict:
+    """Per-step columns of the objects ours-plus keeps clear of (``sim.perception`` columns, centerline frame) as
+    boxes in the global frame, oriented along the road: ``seen_X``, ``seen_Y`` [m], ``seen_yaw`` [rad],
+    ``seen_length``, ``seen_width`` [m], ``seen_v`` (speed along the road) [m/s]; lists, empty without any."""
+    seen = np.asarray(seen, dtype=float).reshape(-1, 6)
+    X, Y, yaw = to_global(road.centerline, seen[:, 0], seen[:, 1], seen[:, 2]) if len(seen) else ([], [], [])
+    return {"seen_X": list(map(float, X)), "seen_Y": list(map(float, Y)), "seen_yaw": list(map(float, yaw)),
+            "seen_length": seen[:, 4].tolist(), "seen_width": seen[:, 5].tolist(), "seen_v": seen[:, 3].tolist()}

@@ -7,7 +7,8 @@ z never reaches the actuator (the shifted previous plan, then a safe stop, are u
 the ego's own lidar sees (``sim.perception``: the scan in the observation, the ego's own pose and the
 map; never ``info['oracle']``), tracked from scan to scan and predicted at constant velocity.
 Solve time, success, fallback, x_ref and the predicted plan (global frame, for rendering) are in
-``info['mpc_log']``.
+``info['mpc_log']``; for ours-plus also how many objects it perceived and (with ``log_plan``) their boxes
+in the global frame (``seen_X``, ``seen_Y``, ``seen_yaw``, ``seen_length``, ``seen_width``, ``seen_v``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from latent_mpc.config import MPCConfig
 from latent_mpc.control import GuardedMPC, ReferenceMPC, ReferenceTracker
-from latent_mpc.methods.common import mpc_log
+from latent_mpc.methods.common import mpc_log, perceived_log
 from latent_mpc.sim import RingRoadEnv
 from latent_mpc.sim.lidar import beam_angles
 from latent_mpc.sim.perception import COLUMNS, objects, returns_in_frame, track
@@ -51,7 +52,8 @@ class LatentMPCEnv(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(u)
         info["mpc_log"] = mpc_log(self.env.unwrapped.road, sol, source, nonfinite, self.log_plan)
         if seen is not None:
-            info["mpc_log"]["perceived"] = len(seen)
+            info["mpc_log"].update(perceived=len(seen), **(perceived_log(self.env.unwrapped.road, seen)
+                                                           if self.log_plan else {}))
         self._info, self._obs = info, obs
         return obs, reward, terminated, truncated, info
 
