@@ -240,6 +240,8 @@ class EpisodeConfig:
     goal_distance_m: float = F(275.0, "goal distance ahead of the start along the centerline [m]")
     start_speed_mps: float = F(0.0, "ego speed at reset [m/s]")
     start_lane: int = F(-1, "ego lane at reset (0 = outermost); -1 draws one at random [-]")
+    start_x_m: tuple[float, float] = F((0.0, 0.0), "an open route's start: x drawn in this range (a ring's: "
+                                                   "anywhere on the lap) [m]")
     offroad_end_m: float = F(2.0, "episode ends 'off_road' once the footprint is this far past the boundary [m]")
 
     def __post_init__(self) -> None:
@@ -674,22 +676,26 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
 
 #: The shipped scenarios, one JSON file each.
 SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "sumo_nets" / "scenarios"
-_SCENARIO_KEYS = ("description", "course", "net", "config")
+_SCENARIO_KEYS = ("description", "course", "route", "net", "config")
 
 
 @dataclass(frozen=True)
 class Scenario:
     """A road and its episodes as data (a JSON file): a one-line ``description``; the road, either the ring
-    built from ``road.*`` (neither key), a ``course`` (the first half of a closed, point-symmetric course
-    as [length m, curvature 1/m] pieces, ``sim.network.course_points``) or a user's ``net`` (a .net.xml of
-    one closed loop of edges, relative to the file); and ``config``, dotted settings (``env.episode.
-    goal_distance_m``, ...) applied where the command line gives none."""
+    built from ``road.*`` (no road key), a ``course`` (the first half of a closed, point-symmetric course
+    as [length m, curvature 1/m] pieces, ``sim.network.course_points``), an open ``route`` (``{"pieces":
+    [[length m, curvature 1/m, lanes], ...], "ramp": [piece, length m, offset m]}``, the ramp optional:
+    ``sim.network.build_route``) or a user's ``net`` (a .net.xml of one closed loop of edges, relative to
+    the file); and ``config``, dotted settings (``env.episode.goal_distance_m``, ...) applied where the
+    command line gives none."""
 
     name: str
     path: Path
     description: str
     course: tuple[tuple[float, float], ...]
     values: Mapping[str, Any]
+    route: tuple[tuple[float, float, int], ...] = ()
+    ramp: tuple[int, float, float] | None = None
 
 
 def scenario_names() -> list[str]:
@@ -731,12 +737,41 @@ def load_scenario(name_or_path: str) -> Scenario:
         _check(abs(turn - math.pi) < 1e-3, "scenario.course", f"{where}: its first half must turn by 180 deg",
                math.degrees(turn))
         values = {"env.road.circumference_m": 2 * sum(a for a, _ in course), **values}
+    route, ramp = _route(data.get("route"), where)
+    if route:
+        _check(not course and "net" not in data, "scenario.route", f"{where}: one of course, route and net", route)
+        width = values.get("env.road.lane_width_m", RoadConfig.lane_width_m)
+        ref, most = route[0][2], max(n for _, _, n in route)
+        values = {"env.road.lanes": ref, "env.road.circumference_m": sum(a for a, _, _ in route),
+                  "mpc.ranges.y_ref_m": ((ref / 2 - most + 0.5) * width, (ref / 2 - 0.5) * width), **values}
     if "net" in data:
         _check(not course, "scenario.net", f"{where}: a course or a net, not both", data["net"])
         net = (path.parent / str(data["net"])).resolve()
         _check(net.is_file(), "scenario.net", f"{where}: the net file does not exist", str(net))
         values = {**values, "env.road.net_file": str(net)}
-    return Scenario(path.stem, path, data["description"].strip(), course, values)
+    return Scenario(path.stem, path, data["description"].strip(), course, values, route, ramp)
+
+
+def _route(data: Any, where: str) -> tuple[tuple[tuple[float, float, int], ...], tuple[int, float, float] | None]:
+    """A scenario's ``route``: its pieces and its ramp, checked (ConfigError naming the key)."""
+    if data is None:
+        return (), None
+    _check(isinstance(data, dict) and set(data) <= {"pieces", "ramp"} and "pieces" in data, "scenario.route",
+           f"{where}: an object with 'pieces' and an optional 'ramp'", data)
+    pieces = data["pieces"]
+    _check(isinstance(pieces, list) and pieces and all(
+        isinstance(p, list) and len(p) == 3 and p[0] > 0 and isinstance(p[2], int) and 1 <= p[2] <= 8
+        for p in pieces), "scenario.route.pieces", f"{where}: a list of [length m > 0, curvature 1/m, lanes 1-8]",
+        pieces)
+    route = tuple((float(a), float(b), int(n)) for a, b, n in pieces)
+    ramp = data.get("ramp")
+    if ramp is None:
+        return route, None
+    _check(isinstance(ramp, list) and len(ramp) == 3 and isinstance(ramp[0], int) and 0 < ramp[0] < len(route)
+           and ramp[1] > 0 and ramp[2] > 0 and route[ramp[0]][2] == route[ramp[0] - 1][2] + 1, "scenario.route.ramp",
+           f"{where}: [piece, length m > 0, offset m > 0] feeding a piece with one lane more than the one before",
+           ramp)
+    return route, (int(ramp[0]), float(ramp[1]), float(ramp[2]))
 
 
 def make_config(given: Mapping[str, Any], defaults: Mapping[str, Any] | None = None, train: bool = False) -> Config:

@@ -12,6 +12,7 @@ import pytest
 from latent_mpc.config import ConfigError, RoadConfig, load_scenario, make_config, scenario_names
 from latent_mpc.sim import NetError
 from latent_mpc.sim.controllers import KeepLane
+from latent_mpc.sim.env import road_env
 from latent_mpc.sim.network import NETS_DIR, build_course, course_points, load_road, netconvert, road_net
 
 
@@ -119,3 +120,66 @@ def test_y_ref_spans_the_scenarios_outer_lane_centres_unless_given(tmp_path):
     two = _user_scenario(tmp_path, config={"env.road.lanes": 2, "env.road.lane_width_m": 3.0})
     assert make_config({"env.scenario": str(two)}).mpc.ranges.y_ref_m == (-1.5, 1.5)
     assert make_config({"env.scenario": str(two), "mpc.ranges.y_ref_m": (-1.0, 0.5)}).mpc.ranges.y_ref_m == (-1.0, 0.5)
+
+
+def _keep_lane(env, lane_y, steps=500):
+    """Drive at 8 m/s holding lateral offset lane_y; the last info."""
+    info = env.reset(seed=3)[1]
+    for _ in range(steps):
+        x, y, psi, v = info["ego_frenet"]
+        *_, term, trunc, info = env.step(np.array([0.8 * (8.0 - v), -0.05 * (y - lane_y) - 0.8 * psi]))
+        if term or trunc:
+            break
+    return info
+
+
+def test_an_open_route_with_a_lane_drop_is_driven_and_its_ended_lane_is_off_the_road():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from latent_mpc.sim.env import ROAD_ENV_ID
+
+    assert "lanedrop" in scenario_names()
+    cfg = make_config({"env.scenario": "lanedrop"})
+    assert (cfg.env.road.lanes, cfg.env.road.circumference_m, cfg.mpc.ranges.y_ref_m) == (3, 640.0, (-3.5, 3.5))
+    env = gym.make(ROAD_ENV_ID, scenario="lanedrop", **{"env.traffic.count": 0, "env.episode.start_lane": 0})
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+        road = env.unwrapped.road
+        assert not road.closed and [n for _, n in road.lane_sets] == [3, 2]
+        kept = _keep_lane(env, -3.5)  # the right lane: it ends after 320 m (SUMO may drop the ego first, at the
+        assert kept["reason"] in ("off_road", "ego_lost") and 310.0 < kept["ego_frenet"][0] < 340.0  # junction)
+        left = _keep_lane(env, 3.5)  # the left lane goes on to the goal
+        assert left["reason"] == "success" and left["ego_frenet"][0] >= left["x_goal_m"]
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="beyond the route's"):
+        road_env("lanedrop", **{"env.episode.goal_distance_m": 620.0})
+
+
+def test_on_an_open_route_traffic_spawns_only_where_its_lane_exists():
+    env = road_env("lanedrop", **{"env.traffic.mode": "simplified", "env.episode.start_x_m": (200.0, 300.0),
+                                  "env.episode.goal_distance_m": 300.0})
+    try:
+        road = env.unwrapped.road
+        for seed in range(4):
+            _, info = env.reset(seed=seed)
+            o = info["oracle"]
+            assert len(o) == 6
+            right, left = road.bounds_at(o[:, 0])
+            assert np.all((o[:, 1] > right) & (o[:, 1] < left))  # every participant inside the road at its x
+        assert (o[:, 0] > road.lane_sets[1][0]).any()  # some beyond the drop, in the two lanes left there
+    finally:
+        env.close()
+
+
+def test_an_episode_on_an_open_route_renders(tmp_path):
+    from latent_mpc.cli import main
+    from latent_mpc.harness.render import EpisodeLog, render_png
+
+    assert main(["rollout", "--scenario", "lanedrop", "--controller", "keep-lane", "--episodes", "1",
+                 "--episode.max-steps", "60", "--traffic", "simplified", "--out", str(tmp_path / "r")]) == 0
+    log = EpisodeLog(tmp_path / "r", 0)
+    assert not log.road.closed
+    png = render_png(log, float(log.steps.t.iloc[-1]), tmp_path / "frame.png")
+    assert png.stat().st_size > 10_000

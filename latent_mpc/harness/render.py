@@ -21,9 +21,9 @@ from matplotlib import animation  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from latent_mpc.config import LidarConfig, RoadConfig  # noqa: E402
-from latent_mpc.sim.geometry import box_corners  # noqa: E402
+from latent_mpc.sim.geometry import box_corners, to_global  # noqa: E402
 from latent_mpc.sim.lidar import beam_angles  # noqa: E402
-from latent_mpc.sim.network import Road, load_road, road_net  # noqa: E402
+from latent_mpc.sim.network import Road, read_road, road_net  # noqa: E402
 
 COLORS = {"ego": "#d62728", "passenger": "#2ca02c", "van": "#17becf", "motorcycle": "#ff7f0e",
           "bicycle": "#9467bd"}
@@ -54,7 +54,8 @@ class EpisodeLog:
             raise RenderError(f"episode {episode} is not in {run}/steps.parquet "
                               f"(episodes: {sorted(steps.episode.unique().tolist())[:20]})")
         cfg = json.loads((run / "config.json").read_text())["env"]
-        self.road = load_road(road_net(RoadConfig(**cfg["road"]), cfg.get("scenario", "ring")))
+        scenario = cfg.get("scenario", "ring")
+        self.road = read_road(road_net(RoadConfig(**cfg["road"]), scenario), scenario)
         lid = cfg["lidar"]
         self.beams = beam_angles(LidarConfig(**lid))
         self.range_m = lid["range_m"]
@@ -67,15 +68,25 @@ class EpisodeLog:
 
 def _road_patches(ax, road: Road, lw: float = 1.0) -> None:
     outer, inner = road.boundaries()
-    ring = np.vstack([outer.points, outer.points[:1], inner.points[:1], inner.points[::-1]])
-    ax.add_patch(Polygon(ring, closed=True, facecolor="#d9d9d9", edgecolor="none", zorder=0))
+    if road.closed:
+        surface = np.vstack([outer.points, outer.points[:1], inner.points[:1], inner.points[::-1]])
+        close = lambda p: np.vstack([p, p[:1]])  # noqa: E731
+    else:
+        surface, close = np.vstack([outer.points, inner.points[::-1]]), lambda p: p
+    ax.add_patch(Polygon(surface, closed=True, facecolor="#d9d9d9", edgecolor="none", zorder=0))
     for line in (outer, inner):
-        p = np.vstack([line.points, line.points[:1]])
+        p = close(line.points)
         ax.plot(p[:, 0], p[:, 1], color="k", lw=lw, zorder=1)
-    for k in range(1, road.lanes):
-        p = road.centerline.offset(-road.half_width_m + k * road.lane_width_m).points
-        p = np.vstack([p, p[:1]])
-        ax.plot(p[:, 0], p[:, 1], color="white", lw=lw, ls=(0, (4, 4)), zorder=1)
+    if road.closed:
+        for k in range(1, road.lanes):
+            p = close(road.centerline.offset(-road.half_width_m + k * road.lane_width_m).points)
+            ax.plot(p[:, 0], p[:, 1], color="white", lw=lw, ls=(0, (4, 4)), zorder=1)
+        return
+    x = np.arange(0.0, road.centerline.length_m, 1.0)
+    for k in range(1, int(road.lanes_at(x).max())):  # lane lines from the left, where both lanes exist
+        y = np.where(road.lanes_at(x) > k, road.half_width_m - k * road.lane_width_m, np.nan)
+        X, Y, _ = to_global(road.centerline, x, y, np.zeros(len(x)))
+        ax.plot(X, Y, color="white", lw=lw, ls=(0, (4, 4)), zorder=1)
 
 
 def draw_frame(ax, log: EpisodeLog, row: pd.Series, window_m: float = 60.0, lidar: bool = True,
@@ -116,7 +127,8 @@ def draw_frame(ax, log: EpisodeLog, row: pd.Series, window_m: float = 60.0, lida
             bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
     if inset:
         ins = ax.inset_axes([0.74, 0.02, 0.25, 0.25])
-        p = np.vstack([log.road.centerline.points, log.road.centerline.points[:1]])
+        p = log.road.centerline.points
+        p = np.vstack([p, p[:1]]) if log.road.closed else p
         ins.plot(p[:, 0], p[:, 1], color="#7f7f7f", lw=3)
         ins.scatter([X], [Y], color=COLORS["ego"], s=12, zorder=3)
         if len(veh):

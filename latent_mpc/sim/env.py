@@ -11,11 +11,12 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from latent_mpc.config import REASONS, EnvConfig, participant_types  # noqa: F401 (REASONS: re-exported by sim)
+from latent_mpc.config import (REASONS, ConfigError, EnvConfig, make_config,  # noqa: F401 (REASONS: re-exported)
+                               participant_types)
 from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_lateral_extent, headway_intrusion,
                                      to_frenet, to_frenet_point, to_global)
 from latent_mpc.sim.lidar import Lidar, range_rate
-from latent_mpc.sim.network import check_road, load_road, preflight, road_net
+from latent_mpc.sim.network import check_road, preflight, read_road, road_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
 from latent_mpc.sim.traffic import TrafficError, sample_spawns
 from latent_mpc.sim.vehicle import bicycle_step, effective_control
@@ -72,8 +73,14 @@ class RingRoadEnv(gym.Env):
         self.types = participant_types(cfg.traffic)
         net = road_net(cfg.road, cfg.scenario)
         preflight(net)
-        self.road = load_road(net)
+        self.road = read_road(net, cfg.scenario)
         check_road(self.road, cfg.road)  # before SUMO starts
+        if not self.road.closed:  # an open route: the goal of the farthest start must lie on it
+            end = cfg.episode.start_x_m[1] + cfg.episode.goal_distance_m
+            if not 0.0 <= cfg.episode.start_x_m[0] <= cfg.episode.start_x_m[1] or end > self.road.centerline.length_m:
+                raise ConfigError(f"episode.goal_distance_m: starts in {cfg.episode.start_x_m} m and a goal "
+                                  f"{cfg.episode.goal_distance_m:g} m ahead reach {end:g} m, beyond the route's "
+                                  f"{self.road.centerline.length_m:.0f} m (or the start range is not in order)")
         self._tmp = tempfile.TemporaryDirectory(prefix="latent_mpc_")
         top_speed = max([t.max_speed_mps for t in self.types] + [1.0]) * cfg.traffic.speed_scale * 1.3
         repeats = math.ceil(cfg.episode.max_steps * cfg.step_s * top_speed / self.road.centerline.length_m) + 2
@@ -128,16 +135,26 @@ class RingRoadEnv(gym.Env):
         super().reset(seed=seed)
         cfg, rng = self.cfg, self.np_random
         sumo_seed = int(rng.integers(2**31 - 1))
-        lanes = self.road.lanes
+        road = self.road
+        lanes = road.lanes
         lane = cfg.episode.start_lane if cfg.episode.start_lane >= 0 else int(rng.integers(lanes))
-        s0 = float(rng.uniform(0.0, self.road.centerline.length_m))
-        spawns = sample_spawns(rng, self.types, cfg.traffic, lanes, lane, cfg.ego.length_m)
+        if road.closed:
+            s0 = float(rng.uniform(0.0, road.centerline.length_m))
+            exists = None
+        else:  # lanes counted at the start; a place whose lane has ended is not used
+            s0 = float(rng.uniform(*cfg.episode.start_x_m))
+            lanes = int(road.lanes_at(s0))
+            lane = min(lane, lanes - 1)
+            exists = lambda ahead, ln: road.sumo_lane(s0, ln, s0 + ahead) >= 0  # noqa: E731
+        spawns = sample_spawns(rng, self.types, cfg.traffic, lanes, lane, cfg.ego.length_m, exists=exists)
 
         self.sim.start(sumo_seed)
         k, pos = self.road.lane_position(s0 + cfg.ego.length_m / 2, lane)
         self.sim.add_vehicle(EGO_ID, f"ego_{k}", EGO_TYPE, lane, pos, 0.0)
         for vid, t, (ahead, ln) in zip(self.ids, self.types, spawns):
-            k, pos = self.road.lane_position(s0 + ahead + t.length_m / 2, ln)
+            at = s0 + ahead + t.length_m / 2
+            ln = ln if road.closed else road.sumo_lane(s0, ln, at)
+            k, pos = self.road.lane_position(at, ln)
             self.sim.add_vehicle(vid, f"ring_{k}", t.name, ln, pos, 0.0)
         self.sim.step()
         if self.sim.pending():
@@ -146,12 +163,12 @@ class RingRoadEnv(gym.Env):
         self.sim.prepare_ego()
         self.sim.subscribe([EGO_ID] + self.ids)
 
-        X, Y, yaw = to_global(self.road.centerline, np.array([s0]), np.array([self.road.lane_center_y(lane)]),
-                              np.zeros(1))
+        y0 = road.lane_center_y(lane) if road.closed else road.lane_center_y(lane, s0)
+        X, Y, yaw = to_global(self.road.centerline, np.array([s0]), np.array([y0]), np.zeros(1))
         self.state = np.array([X[0], Y[0], yaw[0], cfg.episode.start_speed_mps])
         self.sim.move_ego(*self.state[:3], cfg.ego.length_m)
         self.sim.step()
-        self.frenet = np.array([s0, self.road.lane_center_y(lane), 0.0, self.state[3]])
+        self.frenet = np.array([s0, y0, 0.0, self.state[3]])
         self.x_goal_m = s0 + cfg.episode.goal_distance_m
         self.steps, self._speed_sum, self._done, self._seg = 0, 0.0, False, None
         self._pseg[:] = -1
@@ -229,8 +246,12 @@ class RingRoadEnv(gym.Env):
         ego_box = np.array([X, Y, yaw, cfg.ego.length_m, cfg.ego.width_m])
         hits = boxes_overlap(ego_box, boxes, corners)
         collision = bool(hits.any())
-        excess = max(abs(y) + footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)
-                     - self.road.half_width_m, 0.0)
+        reach = footprint_lateral_extent(psi, cfg.ego.length_m, cfg.ego.width_m)
+        if self.road.closed:
+            excess = max(abs(y) + reach - self.road.half_width_m, 0.0)
+        else:  # the boundaries where the ego is (a lane that ended is off the road)
+            right, left = self.road.bounds_at(x)
+            excess = max(y + reach - float(left), float(right) - (y - reach), 0.0)
         x_tilde = self.x_goal_m - x
         rc = cfg.reward  # the headway term only when it is weighted: it is not free on this hot path
         headway = (headway_intrusion(ego_box, v, boxes, rc.headway_s, rc.headway_margin_m, others_corners=corners)
@@ -297,5 +318,16 @@ class RingRoadEnv(gym.Env):
         self._tmp.cleanup()
 
 
+ROAD_ENV_ID = "latent_mpc/Road-v0"
+
+
+def road_env(scenario: str = "ring", oracle: bool = True, **values) -> RingRoadEnv:
+    """The environment of a scenario (``gymnasium.make(ROAD_ENV_ID, scenario=..., **{"env.x": v})``): its
+    EnvConfig made as every command makes it, dotted ``env.`` values over the scenario's."""
+    return RingRoadEnv(make_config({**values, "env.scenario": scenario}).env, oracle=oracle)
+
+
 if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point="latent_mpc.sim.env:RingRoadEnv")
+if ROAD_ENV_ID not in gym.registry:
+    gym.register(id=ROAD_ENV_ID, entry_point="latent_mpc.sim.env:road_env")

@@ -209,21 +209,33 @@ def build_course(scenario: str | Scenario, road: RoadConfig, out_dir: Path = NET
 
 def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
     """The net of a road config in a scenario: ``road.net_file`` if given (a scenario's own net sets it),
-    else the scenario's course, else the ring, each from ``sumo_nets/`` when shipped there and otherwise
-    built on demand into ``sumo_nets/cache/`` (outside version control)."""
+    else the scenario's course or route, else the ring, each from ``sumo_nets/`` when shipped there and
+    otherwise built on demand into ``sumo_nets/cache/`` (outside version control)."""
     if road.net_file:
         path = Path(road.net_file)
         if not path.exists():
             raise NetError(f"road.net_file: {path} does not exist")
         return path
     sc = load_scenario(scenario)
-    stem, build = ((course_stem(sc.name, road), lambda d: build_course(sc, road, d)) if sc.course
-                   else (ring_stem(road), lambda d: build_ring(road, d)))
+    if sc.route:
+        stem = course_stem(sc.name, road)
+        build = lambda d: build_route(stem, sc.route, road.lane_width_m, road.arc_resolution_m, sc.ramp, d)  # noqa: E731
+    elif sc.course:
+        stem, build = course_stem(sc.name, road), lambda d: build_course(sc, road, d)
+    else:
+        stem, build = ring_stem(road), lambda d: build_ring(road, d)
     net = NETS_DIR / f"{stem}.net.xml"
     if net.exists():
         return net
     cached = NETS_DIR / "cache" / net.name
     return cached if cached.exists() else build(cached.parent)
+
+
+def read_road(net: Path, scenario: str = "ring") -> "Road":
+    """The road an environment drives: a scenario's open route (its edges ``e0``, ``e1``, ... in order), or
+    the single loop of ``net``."""
+    sc = load_scenario(scenario)
+    return load_route(net, [f"e{i}" for i in range(len(sc.route))]) if sc.route else load_road(net)
 
 
 def check_road(road: "Road", cfg: RoadConfig) -> None:
@@ -309,12 +321,17 @@ class Road:
         X, Y, _ = to_global(line, x, self.bounds_at(x)[0], np.zeros(len(x)))
         return Polyline.open(np.column_stack([X, Y])), line.offset(self.half_width_m)
 
+    def sumo_lane(self, x_m: float, lane: int, at_m: float) -> int:
+        """The index at ``at_m`` of the lane that is ``lane`` at ``x_m`` (lanes are stacked from the left,
+        so an index shifts where lanes begin or end on the right); negative where that lane is gone."""
+        return lane - int(self.lanes_at(x_m)) + int(self.lanes_at(at_m))
+
     def lane_position(self, s_m: float, lane: int) -> tuple[int, float]:
-        """(ring-edge index, SUMO lane position [m]) of centerline arclength s on a lane.
+        """(edge index, SUMO lane position [m]) of centerline arclength s on a lane (an index at s).
 
         Lanes are parallel to the centerline, so distances scale by lane length / edge length.
         """
-        s = s_m % self.centerline.length_m
+        s = s_m % self.centerline.length_m if self.closed else s_m
         k = int(np.searchsorted(self.edge_starts_m, s, side="right") - 1)
         lane_len = self.lane_lengths_m[k][lane]
         return k, min((s - self.edge_starts_m[k]) * lane_len / self.edge_lengths_m[k], lane_len - 0.01)

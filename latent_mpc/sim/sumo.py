@@ -57,7 +57,8 @@ def center_to_front(X: float, Y: float, yaw_rad: float, length_m: float) -> tupl
 
 def write_routes(path: Path, road: Road, ego: EgoConfig, types: tuple[VehicleType, ...], repeats: int,
                  lane_speed_mps: float, speed_scale: float) -> Path:
-    """Route file: vehicle types, one ring route and one one-edge ego route starting on each edge.
+    """Route file: vehicle types, one participants' route (around the ring, or to an open route's end) and one
+    one-edge ego route starting on each edge.
 
     The ego's route is deliberately short: ``moveToXY`` searches the whole route and costs ~70 ms
     a call on a long repeated one, ~10 us on a short one.
@@ -72,9 +73,12 @@ def write_routes(path: Path, road: Road, ego: EgoConfig, types: tuple[VehicleTyp
                       speedFactor=f"normc({mean:.4f},{0.1 * mean:.4f},{0.7 * mean:.4f},{1.3 * mean:.4f})",
                       lcSpeedGain="2.0", lcKeepRight="0.5", color=t.color, minGap="2.0")
     n = len(road.edges)
-    for k in range(n):
-        edges = " ".join(road.edges[(k + i) % n] for i in range(n))
-        ET.SubElement(root, "route", id=f"ring_{k}", edges=edges, repeat=str(repeats))
+    for k in range(n):  # a ring's participants circle it; an open route's drive to its end and leave
+        if road.closed:
+            ET.SubElement(root, "route", id=f"ring_{k}", edges=" ".join(road.edges[(k + i) % n] for i in range(n)),
+                          repeat=str(repeats))
+        else:
+            ET.SubElement(root, "route", id=f"ring_{k}", edges=" ".join(road.edges[k:]))
     for k in range(n):
         ET.SubElement(root, "route", id=f"ego_{k}", edges=road.edges[k])
     ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")

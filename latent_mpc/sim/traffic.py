@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from latent_mpc.config import TrafficConfig, VehicleType
@@ -12,11 +14,13 @@ class TrafficError(RuntimeError):
 
 
 def sample_spawns(rng: np.random.Generator, types: tuple[VehicleType, ...], cfg: TrafficConfig, lanes: int,
-                  ego_lane: int, ego_length_m: float, tries: int = 200) -> list[tuple[float, int]]:
+                  ego_lane: int, ego_length_m: float, tries: int = 200,
+                  exists: Callable[[float, int], bool] | None = None) -> list[tuple[float, int]]:
     """(distance ahead of the ego's centre [m], lane) per participant, bumpers >= min_gap apart.
 
-    Vehicles in the ego's lane also keep clear of the ego itself. Raises :class:`TrafficError` if
-    no placement is found (the config's density check makes that rare).
+    Vehicles in the ego's lane also keep clear of the ego itself; ``exists(ahead, lane)`` (an open road
+    whose lanes end) rejects places where the lane is gone. Raises :class:`TrafficError` if no placement
+    is found (the config's density check makes that rare).
     """
     placed: list[tuple[float, float, int]] = []  # (rear, front, lane)
     out = []
@@ -26,6 +30,8 @@ def sample_spawns(rng: np.random.Generator, types: tuple[VehicleType, ...], cfg:
             lane = int(rng.integers(lanes))
             rear, front = ahead - t.length_m / 2, ahead + t.length_m / 2
             if lane == ego_lane and rear < ego_length_m / 2 + cfg.min_gap_m:
+                continue
+            if exists is not None and not exists(ahead + t.length_m / 2, lane):
                 continue
             if all(l != lane or rear > f + cfg.min_gap_m or front < r - cfg.min_gap_m for r, f, l in placed):
                 placed.append((rear, front, lane))
