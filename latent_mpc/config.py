@@ -216,9 +216,13 @@ class TrafficConfig:
     spawn_max_ahead_m: float = F(135.0, "farthest spawn distance ahead of the ego along the ring [m]")
     min_gap_m: float = F(4.0, "minimum bumper gap between spawned vehicles in one lane [m]")
     speed_scale: float = F(1.0, "multiplies every type's desired speed [-]")
+    ramp_count: int = F(0, "a road with an on-ramp: this many of the participants (the last ones) start on the "
+                           "ramp and merge in ahead of the ego [-]")
 
     def __post_init__(self) -> None:
         _check(self.count >= -1, "traffic.count", "must be >= 0, or -1 for the mode default", self.count)
+        _check(0 <= self.ramp_count <= self.n_vehicles, "traffic.ramp_count", "must be in [0, the participants]",
+               self.ramp_count)
         _check(0.0 <= self.spawn_min_ahead_m < self.spawn_max_ahead_m, "traffic.spawn_max_ahead_m",
                "need 0 <= spawn_min_ahead_m < spawn_max_ahead_m", (self.spawn_min_ahead_m, self.spawn_max_ahead_m))
         _check(self.min_gap_m >= 0, "traffic.min_gap_m", "must be >= 0", self.min_gap_m)
@@ -742,7 +746,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         _check(not course and "net" not in data, "scenario.route", f"{where}: one of course, route and net", route)
         width = values.get("env.road.lane_width_m", RoadConfig.lane_width_m)
         ref, most = route[0][2], max(n for _, _, n in route)
-        values = {"env.road.lanes": ref, "env.road.circumference_m": sum(a for a, _, _ in route),
+        length = sum(a * (1 + k * ref * width / 2) for a, k, _ in route)  # the pieces run along the left boundary
+        values = {"env.road.lanes": ref, "env.road.circumference_m": length,
                   "mpc.ranges.y_ref_m": ((ref / 2 - most + 0.5) * width, (ref / 2 - 0.5) * width), **values}
     if "net" in data:
         _check(not course, "scenario.net", f"{where}: a course or a net, not both", data["net"])

@@ -183,3 +183,25 @@ def test_an_episode_on_an_open_route_renders(tmp_path):
     assert not log.road.closed
     png = render_png(log, float(log.steps.t.iloc[-1]), tmp_path / "frame.png")
     assert png.stat().st_size > 10_000
+
+
+def test_a_merge_sends_its_ramp_cars_into_the_main_lanes_ahead_of_the_ego():
+    cfg = make_config({"env.scenario": "merge"})
+    assert cfg.mpc.ranges.y_ref_m == (-7.0, 3.5)  # ours' y_ref spans the acceleration lane's centre too
+    env = road_env("merge", **{"env.traffic.mode": "simplified"})
+    try:
+        road = env.road
+        assert [n for _, n in road.lane_sets] == [3, 4, 3] and road.ramp_route == ("ramp", "e1", "e2")
+        _, info = env.reset(seed=0)
+        start_x = info["ego_frenet"][0]
+        merged = {}
+        for _ in range(250):  # the ego waits; SUMO's own models merge the ramp cars in
+            *_, info = env.step(np.array([-3.0, 0.0]))
+            for vid, row in zip(info["oracle_ids"], info["oracle"]):
+                if vid in ("p4", "p5") and row[0] > road.lane_sets[1][0] and row[1] > -5.25:
+                    merged.setdefault(vid, row[0])
+        assert set(merged) == {"p4", "p5"} and min(merged.values()) > start_x  # both merged in ahead of the ego
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="traffic.ramp_count.*has none"):
+        road_env("lanedrop", **{"env.traffic.ramp_count": 1})

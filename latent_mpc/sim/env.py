@@ -75,6 +75,9 @@ class RingRoadEnv(gym.Env):
         preflight(net)
         self.road = read_road(net, cfg.scenario)
         check_road(self.road, cfg.road)  # before SUMO starts
+        if cfg.traffic.ramp_count and not self.road.ramp_route:
+            raise ConfigError(f"traffic.ramp_count: {cfg.traffic.ramp_count} participants on an on-ramp, but scenario "
+                              f"{cfg.scenario!r} has none")
         if not self.road.closed:  # an open route: the goal of the farthest start must lie on it
             end = cfg.episode.start_x_m[1] + cfg.episode.goal_distance_m
             if not 0.0 <= cfg.episode.start_x_m[0] <= cfg.episode.start_x_m[1] or end > self.road.centerline.length_m:
@@ -146,7 +149,10 @@ class RingRoadEnv(gym.Env):
             lanes = int(road.lanes_at(s0))
             lane = min(lane, lanes - 1)
             exists = lambda ahead, ln: road.sumo_lane(s0, ln, s0 + ahead) >= 0  # noqa: E731
-        spawns = sample_spawns(rng, self.types, cfg.traffic, lanes, lane, cfg.ego.length_m, exists=exists)
+        on_ramp = cfg.traffic.ramp_count
+        spawns = sample_spawns(rng, self.types[:len(self.types) - on_ramp], cfg.traffic, lanes, lane,
+                               cfg.ego.length_m, exists=exists)
+        ramp_at = [float(p) for p in rng.uniform(0.15, 0.75, on_ramp) * road.ramp_length_m] if on_ramp else []
 
         self.sim.start(sumo_seed)
         k, pos = self.road.lane_position(s0 + cfg.ego.length_m / 2, lane)
@@ -156,6 +162,8 @@ class RingRoadEnv(gym.Env):
             ln = ln if road.closed else road.sumo_lane(s0, ln, at)
             k, pos = self.road.lane_position(at, ln)
             self.sim.add_vehicle(vid, f"ring_{k}", t.name, ln, pos, 0.0)
+        for vid, t, pos in zip(self.ids[len(spawns):], self.types[len(spawns):], ramp_at):  # they merge in ahead
+            self.sim.add_vehicle(vid, "ramp", t.name, 0, pos, 0.0)
         self.sim.step()
         if self.sim.pending():
             raise TrafficError(f"SUMO could not insert {self.sim.pending()} of {len(self.ids) + 1} vehicles "

@@ -120,7 +120,7 @@ def _write_plain_xml(stem: Path, pieces: list[np.ndarray], road: RoadConfig) -> 
 def write_route_xml(stem: Path, pieces: Sequence[tuple[float, float, int]], lane_width_m: float,
                     step_m: float, ramp: tuple[int, float, float] | None = None) -> tuple[Path, Path, Path]:
     """Plain node, edge and connection XML of an open road from the origin heading east: edge ``e<k>`` per
-    piece (length [m], curvature [1/m], lanes), its shape the road's left boundary and its lanes spread to
+    piece (length [m] and curvature [1/m] of the road's left boundary, lanes), its shape that boundary and its lanes spread to
     the right (a lane count that changes adds or drops lanes on the right: a lane drop, an acceleration
     lane), consecutive edges' lanes joined from the left. ``ramp`` (piece index, length [m], lateral offset
     [m]): a one-lane straight on-ramp ``ramp`` that ends at that piece's start beside the road's right
@@ -235,7 +235,9 @@ def read_road(net: Path, scenario: str = "ring") -> "Road":
     """The road an environment drives: a scenario's open route (its edges ``e0``, ``e1``, ... in order), or
     the single loop of ``net``."""
     sc = load_scenario(scenario)
-    return load_route(net, [f"e{i}" for i in range(len(sc.route))]) if sc.route else load_road(net)
+    if not sc.route:
+        return load_road(net)
+    return load_route(net, [f"e{i}" for i in range(len(sc.route))], "ramp" if sc.ramp else "")
 
 
 def check_road(road: "Road", cfg: RoadConfig) -> None:
@@ -278,6 +280,8 @@ class Road:
     centerline: Polyline  # the reference path P_ref (the ring's centre; a route's first edge's centre, extended)
     lane_sets: tuple[tuple[float, int], ...] = ()  # (x where it begins [m], lanes) along an open route
     lane_lengths_m: tuple[tuple[float, ...], ...] = ()  # [edge][lane] SUMO lane lengths
+    ramp_route: tuple[str, ...] = ()  # an on-ramp and the route's edges from the one it feeds
+    ramp_length_m: float = 0.0
 
     @property
     def closed(self) -> bool:
@@ -382,11 +386,11 @@ def load_road(net: Path) -> Road:
                 lane_lengths_m=lane_lengths)
 
 
-def load_route(net: Path, route: Sequence[str]) -> Road:
+def load_route(net: Path, route: Sequence[str], ramp: str = "") -> Road:
     """Read an open route of ``net``'s edges (each the successor of the one before) as a :class:`Road`: its
     left boundary from each edge's leftmost lane, the reference line its first edge's lanes' centre, the lane
-    sets along it; NetError naming the edge when the route is not connected, names an edge the net lacks or
-    mixes lane widths."""
+    sets along it, and the on-ramp ``ramp`` feeding one of its edges; NetError naming the edge when the route
+    is not connected, names an edge the net lacks, mixes lane widths or the ramp feeds none of its edges."""
     import sumolib
 
     try:
@@ -418,5 +422,14 @@ def load_route(net: Path, route: Sequence[str]) -> Road:
     for start, e in zip(starts, edges):
         if not sets or sets[-1][1] != e.getLaneNumber():
             sets.append((start, e.getLaneNumber()))
+    ramp_route, ramp_length = (), 0.0
+    if ramp:
+        if not n.hasEdge(ramp):
+            raise NetError(f"scenario route: the ramp {ramp!r} is not in {net}")
+        fed = [k for k, e in enumerate(edges) if e in n.getEdge(ramp).getOutgoing()]
+        if not fed:
+            raise NetError(f"scenario route: the ramp {ramp!r} feeds none of the route's edges in {net}")
+        ramp_route, ramp_length = (ramp, *route[fed[0]:]), float(n.getEdge(ramp).getLength())
     return Road(Path(net), tuple(route), tuple(starts), tuple(b - a for a, b in zip(starts, ends)), ref, width, line,
-                tuple(sets), tuple(tuple(float(ln.getLength()) for ln in e.getLanes()) for e in edges))
+                tuple(sets), tuple(tuple(float(ln.getLength()) for ln in e.getLanes()) for e in edges),
+                ramp_route, ramp_length)

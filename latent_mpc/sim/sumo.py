@@ -81,6 +81,8 @@ def write_routes(path: Path, road: Road, ego: EgoConfig, types: tuple[VehicleTyp
             ET.SubElement(root, "route", id=f"ring_{k}", edges=" ".join(road.edges[k:]))
     for k in range(n):
         ET.SubElement(root, "route", id=f"ego_{k}", edges=road.edges[k])
+    if road.ramp_route:
+        ET.SubElement(root, "route", id="ramp", edges=" ".join(road.ramp_route))
     ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
     return path
 
