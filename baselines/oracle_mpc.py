@@ -22,21 +22,37 @@ class OracleMPCController:
         self.follower = PlanFollower(cfg.ego)
         self.road, self.cfg = road, cfg
         self._u_prev = np.zeros(2)
+        self._plan_x: np.ndarray | None = None  # x [m] of the last converged plan's states
         self._log: dict = {}
 
     def reset(self) -> None:
         """New episode: no warm start, no previous plan."""
         self.planner.reset()
         self.follower.reset()
-        self._u_prev = np.zeros(2)
+        self._u_prev, self._plan_x = np.zeros(2), None
 
     def __call__(self, obs: np.ndarray, info: dict) -> np.ndarray:
         obstacles = info["oracle"][:, _COLS]
-        sol = self.planner.solve(info["ego_frenet"], self._u_prev, goal_state(info, self.cfg), obstacles)
+        bounds = None if self.road.closed else self.road_bounds(info["ego_frenet"])
+        sol = self.planner.solve(info["ego_frenet"], self._u_prev, goal_state(info, self.cfg), obstacles, bounds)
+        self._plan_x = sol.x[:, 0].copy() if sol.success else None
         u, source = self.follower.control(sol)
         self._u_prev = u
         self._log = mpc_log(self.road, sol, source)
         return u
+
+    def road_bounds(self, ego: np.ndarray) -> np.ndarray:
+        """(N, 2) the road's (right, left) boundary at each stage of an open road: at stage k the narrowest
+        road between the ego and where the previous plan, shifted by a step, puts it then (without one: at
+        its current speed), so a lane that ends ahead is left in time and one that begins is entered once
+        the ego is at it [m]."""
+        cfg, x0, v0 = self.cfg, float(ego[0]), float(ego[3])
+        ahead = np.arange(1, cfg.horizon + 1) * cfg.dt_s * v0
+        x = x0 + ahead
+        if self._plan_x is not None:
+            x = np.r_[self._plan_x[2:], self._plan_x[-1] + (self._plan_x[-1] - self._plan_x[-2])]
+        right, left = self.road.bounds_at(np.r_[x0, np.maximum(x, x0)])
+        return np.column_stack([np.maximum.accumulate(right), np.minimum.accumulate(left)])[1:]
 
     def step_log(self) -> dict:
         """The MPC columns of the step just taken."""

@@ -420,3 +420,22 @@ def test_the_guarded_mpc_keeps_clear_of_a_supplied_obstacle_that_ours_drives_int
     same_lane = lambda x: np.abs(x[:, 1]) < 1.8  # noqa: E731
     assert np.any((np.abs(gap_ours) < 4.5) & same_lane(base.x))  # ours drives through the car's place
     assert not np.any((np.abs(gap_guarded) < 4.5) & same_lane(sol.x))  # guarded: behind it or beside it
+
+
+@pytest.mark.parametrize("cls,solver", [(HardMPC, "fast"), (HardMPC, "paper"), (SoftMPC, "fast")])
+def test_local_road_bounds_equal_the_built_half_width_where_it_holds_and_narrow_the_plan_where_a_lane_ends(cls,
+                                                                                                         solver):
+    mpc = cls(MPCConfig(solver=solver, horizon=20))
+    x0, goal = np.array([0.0, -3.5, 0.0, 8.0]), np.array([200.0, 0.0, 0.0, 8.0])  # in the right lane
+    plain = mpc.solve(x0, np.zeros(2), goal, np.zeros((0, 6)))
+    mpc.reset()
+    same = mpc.solve(x0, np.zeros(2), goal, np.zeros((0, 6)), np.tile([-5.25, 5.25], (20, 1)))
+    assert plain.success and same.success and np.array_equal(plain.x, same.x)  # the ring's problem, bit for bit
+    mpc.reset()
+    narrowed = np.tile([-5.25, 5.25], (20, 1))
+    narrowed[10:, 0] = -1.75  # the right lane ends after stage 10
+    sol = mpc.solve(x0, np.zeros(2), goal, np.zeros((0, 6)), narrowed)
+    margin = MPCConfig().ego.width_m / 2 + MPCConfig().safety.boundary_margin_m
+    slack = 1e-3 if cls is HardMPC else 0.2  # Soft-MPC may trade a little of the bound for its cost
+    assert sol.success and np.all(sol.x[11:, 1] >= -1.75 + margin - slack)  # out of the ending lane in time
+    assert np.all(plain.x[11:, 1] < -1.75 + margin)  # where the built half-width let it stay

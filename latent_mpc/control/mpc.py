@@ -125,7 +125,7 @@ def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray,
 #: The problems built in this process, by (variant, config, road half-width, compile switch, cache): building
 #: Hard-MPC's takes ~2 s (its SX graph, then loading its compiled solver), once per worker, not per controller.
 _BUILT: dict[tuple, dict] = {}
-_BUILT_FIELDS = ("_solver", "_f", "plugin", "_lbw", "_ubw", "_lbg", "_ubg", "_nw", "_ix", "_iu")
+_BUILT_FIELDS = ("_solver", "_f", "plugin", "_lbw", "_ubw", "_lbg", "_ubg", "_nw", "_ix", "_iu", "_iy")
 
 
 class _Planner:
@@ -182,7 +182,7 @@ class _Planner:
             f.save(str(root / f"{name}.casadi"))
         problem = {"variant": self.variant, "horizon": self.N, "plugin": self.plugin, "nw": self._nw,
                    "solver_options": self._solver.opts,
-                   "ix": self._ix, "iu": self._iu, **{k: getattr(self, f"_{k}").tolist()
+                   "ix": self._ix, "iu": self._iu, "iy": self._iy, **{k: getattr(self, f"_{k}").tolist()
                                                       for k in ("lbw", "ubw", "lbg", "ubg")}}
         (root / "problem.json").write_text(json.dumps(problem))
         return root
@@ -212,6 +212,7 @@ class _Planner:
         self._solver = Solver(f["solver"].name(), problem["plugin"], f["solver"].oracle(), opts or {},
                               mode if opts is not None else "off", interpreted=f["solver"])
         self.plugin, self._nw, self._ix, self._iu = problem["plugin"], problem["nw"], problem["ix"], problem["iu"]
+        self._iy = problem.get("iy", [])
         for k in ("lbw", "ubw", "lbg", "ubg"):
             setattr(self, f"_{k}", np.array(problem[k], dtype=float))
 
@@ -243,6 +244,7 @@ class _Planner:
         u_lb, u_ub = [e.a_min_mps2, -e.delta_max_rad], [e.a_max_mps2, e.delta_max_rad]
         w, lbw, ubw, g, lbg, ubg = [], [], [], [], [], []
         self._ix, self._iu = [], []  # index of each block inside w
+        self._iy = []  # per stage: the first g row of its road bound (single-shooting hard, soft), for local bounds
 
         def add_var(v, lo, hi, index_list):
             if index_list is not None:
@@ -271,8 +273,12 @@ class _Planner:
                 X.append(x_next)
                 add_rows([x_next[3]], [e.v_min_mps], [self.v_max_mps])
                 if hard_y:
+                    self._iy.append(len(lbg))
                     add_rows([x_next[1]], [-y_max], [y_max])
-            add_rows(*self._safety(x_next, k + 1, p_obs, S[k] if n_soft else None, y_max))
+            rows = self._safety(x_next, k + 1, p_obs, S[k] if n_soft else None, y_max)
+            if self.road == "soft":  # its two road rows close the stage's rows
+                self._iy.append(len(lbg) + len(rows[0]) - 2)
+            add_rows(*rows)
         if multiple:
             add_var(X[N], x_lb, x_ub, self._ix)
 
@@ -440,7 +446,28 @@ class _Planner:
         starts = [(self._call["cost"](w0, p)[0], w0) for w0 in guesses]
         return sorted(starts, key=lambda s: s[0]) if self.references else starts
 
-    def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False) -> MPCSolution:
+    def _road_bounds(self, bounds: np.ndarray, lbw: np.ndarray, ubw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Local road bounds: ``bounds`` (N, 2) the road's (right, left) boundary y at stages 1..N [m], written
+        into the variable bounds ``lbw``, ``ubw`` (multiple-shooting hard) or into the road rows' bounds
+        (single-shooting hard; soft: ``y_max + s - y >= y_max - y_hi``, ``y_max + s + y >= y_max + y_lo``, so
+        a constant half-width gives the unchanged problem); the rows' (lbg, ubg) to solve with."""
+        b = np.asarray(bounds, dtype=float).reshape(self.N, 2)
+        margin = self.cfg.ego.width_m / 2 + self.cfg.safety.boundary_margin_m
+        lo, hi = b[:, 0] + margin, b[:, 1] - margin
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        iy = np.array(self._iy, dtype=int)
+        if self.road == "hard" and self._ix:  # y of x_1 .. x_N
+            at = np.array(self._ix[1:], dtype=int) + 1
+            lbw[at], ubw[at] = lo, hi
+        elif self.road == "hard":
+            lbg[iy], ubg[iy] = lo, hi
+        elif self.road == "soft":
+            y_max = self.half_width_m - margin
+            lbg[iy], lbg[iy + 1] = y_max - hi, y_max + lo
+        return lbg, ubg
+
+    def _solve(self, x0, u_prev, x_goal, x_ref=None, q_ref=None, obstacles=None, clipped=False,
+               road_bounds=None) -> MPCSolution:
         e = self.cfg.ego
         x0 = self._check("x0", x0, NX)
         u_prev = self._check("u_prev", u_prev, NU)
@@ -460,6 +487,7 @@ class _Planner:
         if self._ix:  # multiple shooting: x_0 is fixed by its bounds
             lbw[self._ix[0]:self._ix[0] + NX] = x0r
             ubw[self._ix[0]:self._ix[0] + NX] = x0r
+        lbg, ubg = (self._lbg, self._ubg) if road_bounds is None else self._road_bounds(road_bounds, lbw, ubw)
         starts = self._starts(x0r, p, x_goal - shift, ref, qr)
         solver = self._call["solver"]
         iterations, dt, status, n = 0, 0.0, "", 0
@@ -471,7 +499,7 @@ class _Planner:
             if self.pre.scaled:
                 p[-1] = max(1.0, cost0) / _SCALED_START_COST
             t0 = time.perf_counter()
-            w = solver(w0, p, lbw, ubw, self._lbg, self._ubg, 0.0, 0.0)[0]
+            w = solver(w0, p, lbw, ubw, lbg, ubg, 0.0, 0.0)[0]
             dt += time.perf_counter() - t0
             stats = solver.stats()
             iterations += int(stats.get("iter_count", 0))
@@ -536,9 +564,11 @@ class HardMPC(_Planner):
 
     variant, references, obstacles, road = "hard", False, "hard", "hard"
 
-    def solve(self, x0, u_prev, x_goal, obstacles) -> MPCSolution:
-        """Plan from x0 around ``obstacles`` (K, 6): x, y, psi, v, length, width in the centerline frame."""
-        return self._solve(x0, u_prev, x_goal, obstacles=obstacles)
+    def solve(self, x0, u_prev, x_goal, obstacles, road_bounds=None) -> MPCSolution:
+        """Plan from x0 around ``obstacles`` (K, 6): x, y, psi, v, length, width in the centerline frame;
+        ``road_bounds`` (N, 2): the road's (right, left) boundary y at each stage [m] where it is not the
+        constant half-width the problem was built with (an open road whose lanes begin or end)."""
+        return self._solve(x0, u_prev, x_goal, obstacles=obstacles, road_bounds=road_bounds)
 
 
 class SoftMPC(HardMPC):

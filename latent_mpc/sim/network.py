@@ -419,9 +419,10 @@ def load_route(net: Path, route: Sequence[str], ramp: str = "") -> Road:
     starts[0] = 0.0
     ends = [float(project(line, piece[-1:])[0][0]) for piece in left]
     sets: list[tuple[float, int]] = []
-    for start, e in zip(starts, edges):
-        if not sets or sets[-1][1] != e.getLaneNumber():
-            sets.append((start, e.getLaneNumber()))
+    for k, e in enumerate(edges):  # a lane that ends is gone from its edge's end (no lane of it in the junction);
+        n_k = e.getLaneNumber()  # one that begins is there from its edge's start
+        if not sets or sets[-1][1] != n_k:
+            sets.append((starts[k] if not sets or n_k > sets[-1][1] else ends[k - 1], n_k))
     ramp_route, ramp_length = (), 0.0
     if ramp:
         if not n.hasEdge(ramp):
