@@ -67,6 +67,30 @@ def condense(study: Path) -> list[Path]:
     return runs
 
 
+def collect(runs: dict[tuple[str, str], Path], out: Path) -> Path:
+    """Several one-method comparison runs, keyed by (run, policy), as one folder: ``tables.csv`` (each run's
+    table row with its command, revision, machine and the policy's sha256) and ``episodes.parquet`` (every
+    trial, with run and policy columns). ``python -m analysis.condense --collect OUT RUN:POLICY=DIR ...``."""
+    rows, episodes = [], []
+    for (run, policy), folder in runs.items():
+        info = _json(folder / "run.json")
+        t = pd.read_csv(folder / "table.csv")
+        if len(t) != 1:
+            raise ValueError(f"{folder}: one method per collected comparison, found {len(t)}")
+        row = t.iloc[0].to_dict()
+        rows.append({"run": run, "policy": policy, **row, "git_revision": info.get("git_revision", ""),
+                     "machine": info.get("machine", ""), "command": json.dumps(info.get("command", [])),
+                     "policy_sha256": info.get("policy_sha256", {}).get(row["method"], "")})
+        ep = pd.read_csv(folder / "episodes.csv")
+        ep.insert(0, "policy", policy)
+        ep.insert(0, "run", run)
+        episodes.append(ep)
+    out.mkdir(parents=True, exist_ok=True)
+    _first(pd.DataFrame(rows), "run", "policy").to_csv(out / "tables.csv", index=False)
+    pd.concat(episodes, ignore_index=True).to_parquet(out / "episodes.parquet", compression="zstd", index=False)
+    return out
+
+
 #: per-step columns kept at float32's precision (see the module docstring) or not rounded at all (rewards, weights)
 _UNROUNDED = ("y", "y_ref", "solve_time_s", "reward")
 _UNROUNDED_PREFIXES = ("q_", "r_")
@@ -96,6 +120,9 @@ def _first(df: pd.DataFrame, *cols: str) -> pd.DataFrame:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--steps"]:
         print(shrink_steps(Path(sys.argv[2]), tuple(sys.argv[3:])))
+    elif sys.argv[1:2] == ["--collect"]:
+        pairs = [a.split("=", 1) for a in sys.argv[3:]]
+        print(collect({tuple(key.split(":", 1)): Path(folder) for key, folder in pairs}, Path(sys.argv[2])))
     else:
         for arg in sys.argv[1:]:
             for run in condense(Path(arg)):
