@@ -313,6 +313,8 @@ class EnvConfig:
                self.episode.start_lane)
         _check(self.episode.start_speed_mps <= self.ego.v_max_mps, "episode.start_speed_mps",
                "must not exceed ego.v_max_mps", self.episode.start_speed_mps)
+        _check(self.road.lane_width_m >= self.ego.width_m + 0.4, "road.lane_width_m",
+               f"lanes must be at least the ego's width + 0.4 m ({self.ego.width_m + 0.4:g} m)", self.road.lane_width_m)
         _check(self.traffic.spawn_max_ahead_m < self.road.circumference_m - 20.0, "traffic.spawn_max_ahead_m",
                "must leave 20 m behind the ego on the ring", self.traffic.spawn_max_ahead_m)
         # Density: every participant needs its length plus a gap inside the spawn window.
