@@ -456,3 +456,23 @@ def reference_use(run: Path, method: str = "ours", isolated_s: float = 2.0) -> R
     lane = (env["road"]["lane_width_m"], env["road"]["lanes"], env["step_s"])
     crossings = reference_leads(ref, *lane)
     return ReferenceUse(ref, crossings, isolated(crossings, isolated_s))
+
+
+def scenario_tables(folders: list[str] | None = None) -> pd.DataFrame:
+    """The comparison tables of every committed scenario run on the test block (default: the generated tables'
+    sources, ``analysis.tables.TABLES``), one row per scenario and method: success with its interval,
+    collisions, speed and how often the MPC converged; the scenario read from each run's config."""
+    if folders is None:
+        from analysis.tables import TABLES
+
+        folders = [f for f, _ in TABLES.values()]
+    rows = []
+    for folder in folders:
+        run = RESULTS_DIR / folder
+        if config(run).get("eval", {}).get("split") != "test":
+            continue
+        t = table(run)
+        t.insert(0, "scenario", config(run)["env"].get("scenario", "ring"))
+        rows.append(t[["scenario", "method", "success_pct", "success_ci_low_pct", "success_ci_high_pct",
+                       "collision_pct", "mean_speed_mps", "converged_pct"]])
+    return pd.concat(rows, ignore_index=True)
