@@ -80,13 +80,13 @@ def render_studies() -> str:
     from analysis.runs import study_overview
 
     t = study_overview()
-    pct = lambda v: "-" if pd.isna(v) else f"{v:.1f}"  # noqa: E731
+    pct = lambda v, f=".1f": "-" if pd.isna(v) else format(v, f)  # noqa: E731
     lines = ["Made by `analysis.runs.study_overview()` from `analysis/results/` (each study's `tables.csv` or run "
              "folders; the development trials 1000-1099).\n",
              "| study | method | seeds | selected: success % | final: success % | selected: collisions % | "
              "selected: speed m/s |", "|---|---|---|---|---|---|---|"]
     lines += [f"| `{r.study}` | {r.method} | {r.seeds} | {pct(r.selected_pct)} | {pct(r.final_pct)} | "
-              f"{pct(r.selected_collision_pct)} | {'-' if pd.isna(r.selected_speed_mps) else f'{r.selected_speed_mps:.2f}'} |"
+              f"{pct(r.selected_collision_pct)} | {pct(r.selected_speed_mps, '.2f')} |"
               for r in t.itertuples()]
     return "\n".join(lines) + "\n"
 
@@ -115,7 +115,8 @@ def seed_policies() -> pd.DataFrame:
                                  "timeout_pct": r.timeout_pct, "mean_speed_mps": r.mean_speed_mps,
                                  "converged_pct": r.get("converged_pct", float("nan")), "trials": int(r.trials),
                                  "seeds": r.seeds, "git_revision": r.get("git_revision", info.get("git_revision", "")),
-                                 "machine": info.get("machine", ""), "command": _command({"command": json.loads(command)}),
+                                 "machine": info.get("machine", ""),
+                                 "command": _command({"command": json.loads(command)}),
                                  "policy_sha256": side.get("sha256", "")})
     return pd.DataFrame(rows)
 

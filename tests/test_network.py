@@ -64,7 +64,8 @@ def test_an_open_route_with_a_lane_drop_has_its_lane_sets_and_boundaries_along_x
     preflight(net)
     road = load_route(net, ["e0", "e1"])
     assert not road.closed and road.lanes == 3 and road.lane_width_m == 3.5
-    assert road.lane_sets[0] == (0.0, 3) and road.lane_sets[1][1] == 2 and 290 < road.lane_sets[1][0] < 300  # at e0's end
+    assert road.lane_sets[0] == (0.0, 3) and road.lane_sets[1][1] == 2
+    assert 290 < road.lane_sets[1][0] < 300  # from e0's end: no lane of it in the junction
     x = np.array([10.0, 250.0, 350.0, 590.0])
     right, left = road.bounds_at(x)
     assert np.allclose(left, 5.25) and np.allclose(right, [-5.25, -5.25, -1.75, -1.75])  # the right lane ended

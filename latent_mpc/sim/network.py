@@ -120,9 +120,9 @@ def _write_plain_xml(stem: Path, pieces: list[np.ndarray], road: RoadConfig) -> 
 def write_route_xml(stem: Path, pieces: Sequence[tuple[float, float, int]], lane_width_m: float,
                     step_m: float, ramp: tuple[int, float, float] | None = None) -> tuple[Path, Path, Path]:
     """Plain node, edge and connection XML of an open road from the origin heading east: edge ``e<k>`` per
-    piece (length [m] and curvature [1/m] of the road's left boundary, lanes), its shape that boundary and its lanes spread to
-    the right (a lane count that changes adds or drops lanes on the right: a lane drop, an acceleration
-    lane), consecutive edges' lanes joined from the left. ``ramp`` (piece index, length [m], lateral offset
+    piece (length [m] and curvature [1/m] of the road's left boundary, lanes), its shape that boundary and
+    its lanes spread to the right (a lane count that changes adds or drops lanes on the right: a lane drop,
+    an acceleration lane), consecutive edges' lanes joined from the left. ``ramp`` (piece index, length [m], lateral offset
     [m]): a one-lane straight on-ramp ``ramp`` that ends at that piece's start beside the road's right
     boundary and feeds its rightmost lane (the piece must have one lane more than the one before)."""
     pts, heading, nodes, shapes = [np.zeros(2)], 0.0, [np.zeros(2)], []
@@ -184,7 +184,8 @@ def netconvert(nod: Path, edg: Path, net: Path, con: Path | None = None) -> Path
     (no time stamp)."""
     cmd = [sumo_binary("netconvert"), "--node-files", str(nod), "--edge-files", str(edg), "-o", str(net),
            "--offset.disable-normalization", "true", "--no-turnarounds", "true", "--junctions.corner-detail", "0",
-           "--no-warnings", "true", "--output.street-names", "false"] + (["--connection-files", str(con)] if con else [])
+           "--no-warnings", "true", "--output.street-names", "false"]
+    cmd += ["--connection-files", str(con)] if con else []
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise NetError(f"netconvert failed for {net}: {res.stderr.strip()[-2000:]}")
@@ -218,8 +219,8 @@ def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
         return path
     sc = load_scenario(scenario)
     if sc.route:
-        stem = course_stem(sc.name, road)
-        build = lambda d: build_route(stem, sc.route, road.lane_width_m, road.arc_resolution_m, sc.ramp, d)  # noqa: E731
+        stem, w, step = course_stem(sc.name, road), road.lane_width_m, road.arc_resolution_m
+        build = lambda d: build_route(stem, sc.route, w, step, sc.ramp, d)  # noqa: E731
     elif sc.course:
         stem, build = course_stem(sc.name, road), lambda d: build_course(sc, road, d)
     else:
