@@ -46,11 +46,11 @@ class OracleMPCController:
         road between the ego and where the previous plan, shifted by a step, puts it then (without one: at
         its current speed), so a lane that ends ahead is left in time and one that begins is entered once
         the ego is at it [m]."""
-        cfg, x0, v0 = self.cfg, float(ego[0]), float(ego[3])
-        ahead = np.arange(1, cfg.horizon + 1) * cfg.dt_s * v0
-        x = x0 + ahead
-        if self._plan_x is not None:
-            x = np.r_[self._plan_x[2:], self._plan_x[-1] + (self._plan_x[-1] - self._plan_x[-2])]
+        cfg, x0, plan = self.cfg, float(ego[0]), self._plan_x
+        if plan is None:
+            x = x0 + np.arange(1, cfg.horizon + 1) * cfg.dt_s * float(ego[3])
+        else:
+            x = np.r_[plan[2:], 2 * plan[-1] - plan[-2]]
         right, left = self.road.bounds_at(np.r_[x0, np.maximum(x, x0)])
         return np.column_stack([np.maximum.accumulate(right), np.minimum.accumulate(left)])[1:]
 

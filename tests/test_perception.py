@@ -20,6 +20,10 @@ def test_boxes_grow_away_from_the_ego_and_the_road_boundaries_are_not_objects():
     behind = objects(np.array([[-8.0, 0.0], [-8.0, 0.3]]), half, np.array([0.0, 0.0]))
     assert behind[0, 0] + behind[0, 4] / 2 == pytest.approx(-8.0)  # grown backwards, away from the ego
     assert objects(boundary, half, np.zeros(2)).shape == (0, 6) and objects(np.zeros((0, 2)), half, np.zeros(2)).shape == (0, 6)
+    dropped = np.array([[30.0, -1.6], [31.0, -1.62]])  # the wall where a lane has ended (right boundary -1.75 m)
+    assert objects(dropped, half, np.zeros(2)).shape == (1, 6)  # seen as an object against the ring's bounds
+    local = (np.full(2, -1.75), np.full(2, 5.25))
+    assert objects(dropped, half, np.zeros(2), bounds=local).shape == (0, 6)  # the road's, against its own
 
 
 def test_track_gives_speeds_from_the_nearest_previous_object_within_the_gate():

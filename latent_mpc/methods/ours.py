@@ -63,5 +63,8 @@ class LatentMPCEnv(gym.Wrapper):
         lidar = env.cfg.lidar
         points = returns_in_frame(self._obs[4:4 + lidar.beams], self._beams, lidar.range_m, self._info["ego_global"],
                                   ego[0], env.road.centerline, lidar.mount_x_m)
-        self._seen = track(objects(points, env.road.half_width_m, np.asarray(ego[:2])), self._seen, env.cfg.step_s)
+        road = env.road  # an open road's boundaries where each return lies; a ring's are +-half_width
+        bounds = None if road.closed else road.bounds_at(points[:, 0])
+        self._seen = track(objects(points, road.half_width_m, np.asarray(ego[:2]), bounds=bounds), self._seen,
+                           env.cfg.step_s)
         return self._seen

@@ -39,14 +39,20 @@ def returns_in_frame(ranges_m: np.ndarray, rel_angles_rad: np.ndarray, range_m: 
 
 
 def objects(points: np.ndarray, half_width_m: float, ego_xy: np.ndarray, gap_m: float = 1.5,
-            road_margin_m: float = 0.3, min_length_m: float = 4.5, min_width_m: float = 1.8) -> np.ndarray:
+            road_margin_m: float = 0.3, min_length_m: float = 4.5, min_width_m: float = 1.8,
+            bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(M, 6) objects (:data:`COLUMNS`, speed 0) from the points of one scan in beam order: points within
     ``road_margin_m`` of a road boundary (|y| = ``half_width_m``) are the road's; consecutive points closer
     than ``gap_m`` are one object, and neighbouring objects that fit in one car together are one; each box
     is grown to ``min_length_m`` x ``min_width_m``: away from ``ego_xy`` behind a face, both ways along a
-    side or a single return."""
+    side or a single return. ``bounds``: each point's (right, left) road boundary y where they are not
+    ±``half_width_m`` (an open road whose lanes begin or end)."""
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    pts = pts[np.abs(pts[:, 1]) < half_width_m - road_margin_m]
+    if bounds is None:
+        pts = pts[np.abs(pts[:, 1]) < half_width_m - road_margin_m]
+    else:
+        right, left = (np.asarray(b, dtype=float).reshape(-1) for b in bounds)
+        pts = pts[(pts[:, 1] > right + road_margin_m) & (pts[:, 1] < left - road_margin_m)]
     if not len(pts):
         return np.zeros((0, len(COLUMNS)))
     breaks = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) > gap_m) + 1
