@@ -26,7 +26,7 @@ test-fast: setup
 	$(BIN)/python -m pytest -q -ra --ignore=tests/test_kills.py --ignore=tests/test_backends.py \
 		--ignore=tests/test_soak.py --ignore=tests/test_notebooks.py --ignore=tests/test_parallel.py \
 		--ignore=tests/test_learning.py --ignore=tests/test_deploy.py --ignore=tests/test_methods.py \
-		--ignore=tests/test_ours_plus.py
+		--ignore=tests/test_ours_plus.py --ignore=tests/test_scenario_methods.py
 
 # The README's and docs' result tables and analysis/results/MANIFEST.csv from the committed results; the CLI page.
 tables: setup
