@@ -682,7 +682,7 @@ def training_preset(method: str, given: Mapping[str, Any]) -> dict[str, Any]:
 
 #: The shipped scenarios, one JSON file each.
 SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "sumo_nets" / "scenarios"
-_SCENARIO_KEYS = ("description", "course", "route", "net", "config")
+_SCENARIO_KEYS = ("description", "course", "route", "net", "edges", "config")
 
 
 @dataclass(frozen=True)
@@ -692,8 +692,8 @@ class Scenario:
     as [length m, curvature 1/m] pieces, ``sim.network.course_points``), an open ``route`` (``{"pieces":
     [[length m, curvature 1/m, lanes], ...], "ramp": [piece, length m, offset m]}``, the ramp optional:
     ``sim.network.build_route``) or a user's ``net`` (a .net.xml of one closed loop of edges, relative to
-    the file); and ``config``, dotted settings (``env.episode.goal_distance_m``, ...) applied where the
-    command line gives none."""
+    the file; with ``edges``, the open route of those edges through it instead); and ``config``, dotted
+    settings (``env.episode.goal_distance_m``, ...) applied where the command line gives none."""
 
     name: str
     path: Path
@@ -702,6 +702,7 @@ class Scenario:
     values: Mapping[str, Any]
     route: tuple[tuple[float, float, int], ...] = ()
     ramp: tuple[int, float, float] | None = None
+    edges: tuple[str, ...] = ()  # a user's net: the open route's edges, in driving order
 
 
 def scenario_names() -> list[str]:
@@ -756,7 +757,11 @@ def load_scenario(name_or_path: str) -> Scenario:
         net = (path.parent / str(data["net"])).resolve()
         _check(net.is_file(), "scenario.net", f"{where}: the net file does not exist", str(net))
         values = {**values, "env.road.net_file": str(net)}
-    return Scenario(path.stem, path, data["description"].strip(), course, values, route, ramp)
+    edges = data.get("edges", [])
+    _check(isinstance(edges, list) and all(isinstance(e, str) and e for e in edges), "scenario.edges",
+           f"{where}: a list of edge ids", edges)
+    _check(not edges or "net" in data, "scenario.edges", f"{where}: edges name a route through its own 'net'", edges)
+    return Scenario(path.stem, path, data["description"].strip(), course, values, route, ramp, tuple(edges))
 
 
 def _route(data: Any, where: str) -> tuple[tuple[tuple[float, float, int], ...], tuple[int, float, float] | None]:

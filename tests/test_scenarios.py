@@ -205,3 +205,26 @@ def test_a_merge_sends_its_ramp_cars_into_the_main_lanes_ahead_of_the_ego():
         env.close()
     with pytest.raises(ConfigError, match="traffic.ramp_count.*has none"):
         road_env("lanedrop", **{"env.traffic.ramp_count": 1})
+
+
+def test_a_users_open_route_through_their_own_net_runs_and_a_route_that_is_not_connected_is_refused(tmp_path):
+    from latent_mpc.sim.network import build_route
+
+    build_route("mine", [(300.0, 0.0, 3), (300.0, 0.0, 2)], 3.5, 3.0, out_dir=tmp_path)
+    good = {"description": "my lane drop", "net": "mine.net.xml", "edges": ["e0", "e1"],
+            "config": {"env.road.circumference_m": 600.0, "env.episode.start_x_m": [10.0, 20.0],
+                       "env.episode.goal_distance_m": 250.0}}
+    (tmp_path / "mine.json").write_text(json.dumps(good))
+    env = road_env(str(tmp_path / "mine.json"), **{"env.traffic.mode": "simplified"})
+    try:
+        assert not env.road.closed and [n for _, n in env.road.lane_sets] == [3, 2]
+        _, info = env.reset(seed=0)
+        assert 10.0 <= info["ego_frenet"][0] <= 20.0 and len(info["oracle"]) == 6
+    finally:
+        env.close()
+    (tmp_path / "bad.json").write_text(json.dumps({**good, "edges": ["e1", "e0"]}))
+    with pytest.raises(NetError, match="'e0' does not follow 'e1'"):
+        road_env(str(tmp_path / "bad.json"))
+    (tmp_path / "alone.json").write_text(json.dumps({"description": "x", "edges": ["e0"]}))
+    with pytest.raises(ConfigError, match="scenario.edges"):
+        load_scenario(str(tmp_path / "alone.json"))

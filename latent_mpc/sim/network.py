@@ -233,9 +233,11 @@ def road_net(road: RoadConfig, scenario: str = "ring") -> Path:
 
 
 def read_road(net: Path, scenario: str = "ring") -> "Road":
-    """The road an environment drives: a scenario's open route (its edges ``e0``, ``e1``, ... in order), or
-    the single loop of ``net``."""
+    """The road an environment drives: a scenario's open route (its edges ``e0``, ``e1``, ... in order, or a
+    user's net's ``edges``), or the single loop of ``net``."""
     sc = load_scenario(scenario)
+    if sc.edges:
+        return load_route(net, sc.edges)
     if not sc.route:
         return load_road(net)
     return load_route(net, [f"e{i}" for i in range(len(sc.route))], "ramp" if sc.ramp else "")
