@@ -458,14 +458,10 @@ def reference_use(run: Path, method: str = "ours", isolated_s: float = 2.0) -> R
     return ReferenceUse(ref, crossings, isolated(crossings, isolated_s))
 
 
-def scenario_tables(folders: list[str] | None = None) -> pd.DataFrame:
-    """The comparison tables of every committed scenario run on the test block (default: the generated tables'
-    sources, ``analysis.tables.TABLES``), one row per scenario and method: success with its interval,
-    collisions, speed and how often the MPC converged; the scenario read from each run's config."""
-    if folders is None:
-        from analysis.tables import TABLES
-
-        folders = [f for f, _ in TABLES.values()]
+def scenario_tables(folders: list[str]) -> pd.DataFrame:
+    """The comparison tables among ``folders`` (under analysis/results) run on the test block, one row per
+    scenario and method: success with its interval, collisions, speed and how often the MPC converged; the
+    scenario read from each run's config."""
     rows = []
     for folder in folders:
         run = RESULTS_DIR / folder
