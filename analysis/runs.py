@@ -465,10 +465,11 @@ def scenario_tables(folders: list[str]) -> pd.DataFrame:
     rows = []
     for folder in folders:
         run = RESULTS_DIR / folder
-        if config(run).get("eval", {}).get("split") != "test":
+        cfg = config(run)
+        if cfg.get("eval", {}).get("split") != "test":
             continue
         t = table(run)
-        t.insert(0, "scenario", config(run)["env"].get("scenario", "ring"))
+        t.insert(0, "scenario", cfg["env"].get("scenario", "ring"))
         rows.append(t[["scenario", "method", "success_pct", "success_ci_low_pct", "success_ci_high_pct",
                        "collision_pct", "mean_speed_mps", "converged_pct"]])
     return pd.concat(rows, ignore_index=True)

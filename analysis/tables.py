@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.runs import sidecar, table1, train_runs
+from analysis.runs import sidecar, study_overview, table1, train_runs
 from latent_mpc.harness.compare import format_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,8 +77,6 @@ def render(name: str) -> str:
 
 def render_studies() -> str:
     """The block of every committed training study: its seeds and the means of its policies on Table I."""
-    from analysis.runs import study_overview
-
     t = study_overview()
     pct = lambda v, f=".1f": "-" if pd.isna(v) else format(v, f)  # noqa: E731
     lines = ["Made by `analysis.runs.study_overview()` from `analysis/results/` (each study's `tables.csv` or run "
@@ -98,9 +96,10 @@ def seed_policies() -> pd.DataFrame:
     for label, studies in SEED_ROWS.items():
         for study in studies:
             for name, run in train_runs(study).items():
+                final = sidecar(run, "policy")
                 for which, kind in (("policy", "final"), ("best_policy", "selected")):
-                    side = sidecar(run, which) or sidecar(run, "policy")
-                    same = side is not None and side.get("step") == (sidecar(run, "policy") or {}).get("step")
+                    side = sidecar(run, which) or final
+                    same = side is not None and side.get("step") == (final or {}).get("step")
                     r = table1(run, which)
                     r = table1(run, "policy") if r is None and same else r
                     if r is None:
@@ -121,9 +120,8 @@ def seed_policies() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def render_seeds() -> str:
-    """The README's block of methods over training seeds (means of :func:`seed_policies`)."""
-    t = seed_policies()
+def render_seeds(t: pd.DataFrame) -> str:
+    """The README's block of methods over training seeds (means of :func:`seed_policies` ``t``)."""
     lines = ["Made by `make tables` from the committed studies (`analysis/results/ablations/`; every policy's "
              "sha256 and evaluation in `MANIFEST.csv`); the development trials 1000-1099, each seed's policies "
              "selected on validation seeds only.\n",
@@ -140,23 +138,29 @@ def render_seeds() -> str:
     return "\n".join(lines) + "\n"
 
 
-def manifest() -> str:
-    """MANIFEST.csv: one line per row of every table, with its provenance."""
+def _manifest_row(table: str, method: str, r, file: str, command: str, revision: str, machine: str,
+                  sha: str) -> list:
+    """One MANIFEST.csv line: a table row's figures (``r``) with its provenance."""
+    return [table, method, f"{r.success_pct:.0f}", f"{r.collision_pct:.0f}", f"{r.timeout_pct:.0f}",
+            f"{r.mean_speed_mps:.2f}", "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}", int(r.trials),
+            r.seeds, file, command, revision, machine, sha]
+
+
+def manifest(seeds: pd.DataFrame) -> str:
+    """MANIFEST.csv: one line per row of every table and per policy behind the seeds block (``seeds``:
+    :func:`seed_policies`), with its provenance."""
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(COLUMNS)
     for name, (folder, _) in TABLES.items():
         table, info = _source(folder)
-        for _, r in table.iterrows():
-            w.writerow([name, r.method, f"{r.success_pct:.0f}", f"{r.collision_pct:.0f}", f"{r.timeout_pct:.0f}",
-                        f"{r.mean_speed_mps:.2f}", "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}",
-                        int(r.trials), r.seeds, f"analysis/results/{folder}/table.csv", _command(info),
-                        info["git_revision"], info.get("machine", ""), info.get("policy_sha256", {}).get(r.method, "")])
-    for r in seed_policies().itertuples():
-        w.writerow([f"seeds: {r.row}, {r.run}, {r.policy}", r.run.rsplit("-s", 1)[0], f"{r.success_pct:.0f}",
-                    f"{r.collision_pct:.0f}", f"{r.timeout_pct:.0f}", f"{r.mean_speed_mps:.2f}",
-                    "" if pd.isna(r.converged_pct) else f"{r.converged_pct:.2f}", r.trials, r.seeds,
-                    f"analysis/results/{r.study}", r.command, r.git_revision, r.machine, r.policy_sha256])
+        for r in table.itertuples():
+            w.writerow(_manifest_row(name, r.method, r, f"analysis/results/{folder}/table.csv", _command(info),
+                                     info["git_revision"], info.get("machine", ""),
+                                     info.get("policy_sha256", {}).get(r.method, "")))
+    for r in seeds.itertuples():
+        w.writerow(_manifest_row(f"seeds: {r.row}, {r.run}, {r.policy}", r.run.rsplit("-s", 1)[0], r,
+                                 f"analysis/results/{r.study}", r.command, r.git_revision, r.machine, r.policy_sha256))
     return out.getvalue()
 
 
@@ -170,21 +174,16 @@ def fill(text: str, name: str, block: str) -> str:
 
 def pages() -> dict[Path, str]:
     """Every page and the manifest as the committed results make them."""
+    seeds = seed_policies()
+    blocks = [(name, shown_in, render(name)) for name, (_, shown_in) in TABLES.items()]
+    blocks += [("seeds", SEED_PAGES, render_seeds(seeds))]
+    blocks += [(name, shown_in, render_studies()) for name, shown_in in STUDY_BLOCKS.items()]
     out: dict[Path, str] = {}
-    for name, (_, shown_in) in TABLES.items():
-        block = render(name)
+    for name, shown_in, block in blocks:
         for page in shown_in:
             path = REPO / page
             out[path] = fill(out.get(path, path.read_text()), name, block)
-    for page in SEED_PAGES:
-        path = REPO / page
-        out[path] = fill(out.get(path, path.read_text()), "seeds", render_seeds())
-    for name, shown_in in STUDY_BLOCKS.items():
-        block = render_studies()
-        for page in shown_in:
-            path = REPO / page
-            out[path] = fill(out.get(path, path.read_text()), name, block)
-    out[MANIFEST] = manifest()
+    out[MANIFEST] = manifest(seeds)
     return out
 
 

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Sequence
 
@@ -301,8 +302,13 @@ class Road:
         x = np.asarray(x_m, dtype=float)
         if not self.lane_sets:
             return np.full(x.shape, self.lanes)
-        starts, counts = np.array([a for a, _ in self.lane_sets]), np.array([n for _, n in self.lane_sets])
+        starts, counts = self._lane_table
         return counts[np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(counts) - 1)]
+
+    @cached_property
+    def _lane_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`lane_sets` as arrays (where each begins [m], lanes), made once: every step reads them."""
+        return np.array([a for a, _ in self.lane_sets]), np.array([n for _, n in self.lane_sets])
 
     def bounds_at(self, x_m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """(right, left) boundary y at x: the lanes are stacked from the left boundary, which is the
