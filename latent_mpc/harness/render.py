@@ -83,8 +83,9 @@ def _road_patches(ax, road: Road, lw: float = 1.0) -> None:
             ax.plot(p[:, 0], p[:, 1], color="white", lw=lw, ls=(0, (4, 4)), zorder=1)
         return
     x = np.arange(0.0, road.centerline.length_m, 1.0)
-    for k in range(1, int(road.lanes_at(x).max())):  # lane lines from the left, where both lanes exist
-        y = np.where(road.lanes_at(x) > k, road.half_width_m - k * road.lane_width_m, np.nan)
+    lanes = road.lanes_at(x)
+    for k in range(1, int(lanes.max())):  # lane lines from the left, where both lanes exist
+        y = np.where(lanes > k, road.half_width_m - k * road.lane_width_m, np.nan)
         X, Y, _ = to_global(road.centerline, x, y, np.zeros(len(x)))
         ax.plot(X, Y, color="white", lw=lw, ls=(0, (4, 4)), zorder=1)
 
