@@ -48,12 +48,7 @@ class Polyline:
         pts = pts[keep]
         if len(pts) < 3:
             raise ValueError("a closed polyline needs at least 3 distinct vertices")
-        vec = np.roll(pts, -1, axis=0) - pts
-        lengths = np.linalg.norm(vec, axis=1)
-        tangent = np.arctan2(vec[:, 1], vec[:, 0])
-        normals = np.stack([-vec[:, 1], vec[:, 0]], axis=1) / lengths[:, None]
-        s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
-        return Polyline(pts, pts.copy(), vec, lengths, s0, tangent, normals, float(lengths.sum()), lengths**2)
+        return Polyline._segments(pts, pts.copy(), np.roll(pts, -1, axis=0) - pts, loop=True)
 
     @staticmethod
     def open(points: np.ndarray) -> "Polyline":
@@ -62,12 +57,16 @@ class Polyline:
         pts = pts[np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]]
         if len(pts) < 2:
             raise ValueError("an open polyline needs at least 2 distinct vertices")
-        vec = np.diff(pts, axis=0)
+        return Polyline._segments(pts, pts[:-1].copy(), np.diff(pts, axis=0), loop=False)
+
+    @staticmethod
+    def _segments(pts: np.ndarray, starts: np.ndarray, vec: np.ndarray, loop: bool) -> "Polyline":
+        """The polyline of vertices ``pts`` whose segments start at ``starts`` along ``vec``, with their data."""
         lengths = np.linalg.norm(vec, axis=1)
+        tangent = np.arctan2(vec[:, 1], vec[:, 0])
         normals = np.stack([-vec[:, 1], vec[:, 0]], axis=1) / lengths[:, None]
         s0 = np.r_[0.0, np.cumsum(lengths)[:-1]]
-        return Polyline(pts, pts[:-1].copy(), vec, lengths, s0, np.arctan2(vec[:, 1], vec[:, 0]), normals,
-                        float(lengths.sum()), lengths**2, loop=False)
+        return Polyline(pts, starts, vec, lengths, s0, tangent, normals, float(lengths.sum()), lengths**2, loop)
 
     @property
     def period_m(self) -> float:
