@@ -203,18 +203,18 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_train)
 
     c = sub.add_parser("compare", allow_abbrev=False, help="Table I: all methods on the same seeded trials")
-    _eval_args(c, "ours,vanilla-rl,hard-mpc,soft-mpc")
+    _eval_args(c, "ours,ours-plus,vanilla-rl,hard-mpc,soft-mpc")
     c.add_argument("--resume", default=None, help="continue this interrupted compare run directory (runs only the "
                                                   "trials it lacks)")
     c.set_defaults(func=_cmd_compare)
 
     n = sub.add_parser("noise", allow_abbrev=False, help="Table III: success under uniform observation noise")
-    _eval_args(n, "ours")
+    _eval_args(n, "ours,ours-plus")
     n.add_argument("--levels", default="0,2,5,10", help="noise levels in percent of each feature's range")
     n.set_defaults(func=_cmd_noise)
 
     tr = sub.add_parser("transfer", allow_abbrev=False, help="transfer the policies to a larger vehicle")
-    _eval_args(tr, "ours,vanilla-rl")
+    _eval_args(tr, "ours,ours-plus,vanilla-rl")
     tr.set_defaults(func=_cmd_transfer)
 
     sw = sub.add_parser("sweep", allow_abbrev=False, help="train every --set combination x seed, then evaluate "

@@ -16,7 +16,7 @@ from latent_mpc.harness.compare import default_policy, release_env, run_trials
 
 GOLDEN = Path(__file__).with_name("golden_sumo.json")
 COLUMNS = ["X", "Y", "yaw", "v", "a", "delta", "reward"]
-#: every method that drives without a policy or has a shipped one (ours-plus joins once it is shipped)
+#: every method that drives without a policy or has a shipped one
 SHIPPED = [m for m in METHODS if m not in TRAINABLE or default_policy(m).exists()]
 
 

@@ -146,7 +146,7 @@ def test_a_dying_collection_worker_is_restarted(tmp_path, monkeypatch, caplog):
     assert pd.read_csv(run / "metrics.csv").step.iloc[-1] >= 100  # episodes finished after the restart
 
 
-@pytest.mark.parametrize("method", ["ours", "vanilla-rl"])
+@pytest.mark.parametrize("method", ["ours", "ours-plus", "vanilla-rl"])
 def test_the_shipped_policies_load_in_the_environment_compare_builds(method):
     from latent_mpc.harness.compare import default_policy
     from latent_mpc.methods.registry import method_env

@@ -1,4 +1,4 @@
-"""The four methods behind one interface: an environment to act in and a controller to act with.
+"""The five methods behind one interface: an environment to act in and a controller to act with.
 
 ``method_env(method, env, mpc_cfg)`` wraps the driving environment in what the method acts on, and
 ``controller(method, env, cfg, agent)`` gives a fresh ``(obs, info) -> action`` with ``reset()``.
