@@ -104,6 +104,7 @@ examples: setup
 	$(BIN)/python -m latent_mpc train --method vanilla-rl --out $(EX)/train-vanilla $(TINY_TRAIN)
 	$(BIN)/python -m latent_mpc compare $(TINY_EVAL) --policy-ours $(EX)/train/policy.pt \
 		--policy-vanilla $(EX)/train-vanilla/policy.pt --out $(EX)/compare
+	$(BIN)/python -m latent_mpc compare $(TINY_EVAL) --methods ours-plus --out $(EX)/plus
 	$(BIN)/python -m latent_mpc noise $(TINY_EVAL) --levels 0,5 --policy-ours $(EX)/train/policy.pt --out $(EX)/noise
 	$(BIN)/python -m latent_mpc transfer $(TINY_EVAL) --policy-ours $(EX)/train/policy.pt \
 		--policy-vanilla $(EX)/train-vanilla/policy.pt --out $(EX)/transfer

@@ -24,14 +24,16 @@ from latent_mpc.harness.selection import is_finalist, tiebreak_winner
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "analysis" / "example_runs"
 RESULTS_DIR = REPO / "analysis" / "results"
-KINDS = ("train", "compare", "steps", "noise", "transfer", "references")
+KINDS = ("train", "compare", "steps", "noise", "transfer", "references", "plus")
 #: The committed real results each kind shows by default. ``train`` is a folder of runs
 #: ``<method>-s<seed>`` (ours' recipe study: its adopted ablation ``lrdecay-v50``, seeds 18-20); ``pick('train')`` is
 #: the run the shipped ours policy comes from; ``compare`` the release's Table I on the test block. ``steps`` is a small comparison with per-step logs (Table I's first
 #: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
-#: per-step columns its references need.
-RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-test-efff605", "steps": "compare-steps",
-           "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps"}
+#: per-step columns its references need; ``plus`` the shipped ours-plus on a few development trials, with what its
+#: constraints kept clear of.
+RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-test-e945d39", "steps": "compare-steps",
+           "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps",
+           "plus": "ours-plus-steps"}
 SHIPPED_TRAIN_RUN = "ours-s18"
 #: The adopted recipe again, on fresh seeds 21-23 (pre-registered replication; ships nothing).
 REPLICATION_STUDY = "ablations/lrdecay-v50-rep"
@@ -45,7 +47,8 @@ VANILLA_STUDY = "ablations/vanilla-s18-20"
 #: The same on the replication's seeds 21-23.
 VANILLA_REPLICATION_STUDY = "ablations/vanilla-s21-23"
 _MARKER = {"train": "metrics.csv", "compare": "table.csv", "steps": "steps.parquet", "noise": "table.csv",
-           "transfer": "table.csv", "references": "steps.parquet"}
+           "transfer": "table.csv", "references": "steps.parquet",
+           "plus": "steps.parquet"}
 
 
 def _examples() -> bool:
@@ -391,6 +394,17 @@ def references_vs_traffic(run: Path, method: str = "ours") -> pd.DataFrame:
     s["y_ego"] = s.y
     s["situation"] = np.where(s.gap_ahead > 30.0, "free", "following")
     return s[["episode", "t", "dx_ref", "y_ref", "y_ego", "psi_ref", "v_ref", "gap_ahead", "situation", "v"]]
+
+
+def perceived(run: Path, method: str = "ours-plus") -> pd.DataFrame:
+    """Per step of ``method``: how many objects its constraints kept clear of (``seen``, from its lidar) and the
+    distance from the ego to the nearest one's centre (``nearest_seen_m``, NaN without any) [m]."""
+    s = steps(run, ["method", "episode", "t", "X", "Y", "seen_X", "seen_Y"])
+    s = s[s.method == method]
+    boxes = lambda v: np.asarray(v if isinstance(v, (list, np.ndarray)) else [], dtype=float)  # noqa: E731 (reset: NaN)
+    dist = [np.hypot(boxes(sx) - x, boxes(sy) - y) for x, y, sx, sy in zip(s.X, s.Y, s.seen_X, s.seen_Y)]
+    return pd.DataFrame({"episode": s.episode.to_numpy(), "t": s.t.to_numpy(), "seen": [len(d) for d in dist],
+                         "nearest_seen_m": [d.min() if len(d) else np.nan for d in dist]})
 
 
 def lane_change_episode(ref: pd.DataFrame) -> int:

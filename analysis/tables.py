@@ -31,7 +31,7 @@ RESULTS = REPO / "analysis" / "results"
 MANIFEST = RESULTS / "MANIFEST.csv"
 #: table name -> (results folder under analysis/results, the pages that show it)
 TABLES = {
-    "headline": ("compare-test-efff605", ("README.md", "docs/results.md")),
+    "headline": ("compare-test-e945d39", ("README.md", "docs/results.md")),
     "dev": ("compare-dev-efff605", ("README.md", "docs/results.md")),
     "winding": ("compare-winding-test-49de0f1", ("docs/results.md",)),
 }
@@ -42,6 +42,8 @@ SEED_ROWS = {"ours (0.2)": ("ablations/lrdecay-v50", "ablations/lrdecay-v50-rep"
              "ours (0.3)": ("ablations/recipe-045",),
              "vanilla-rl (0.2)": ("ablations/vanilla-s18-20", "ablations/vanilla-s21-23")}
 SEED_PAGES = ("README.md",)
+#: methods over training seeds on the test block: row label -> a collected folder (``analysis.condense --collect``)
+TEST_SEED_ROWS = {"ours (0.3)": "recipe-045-test", "ours-plus (0.3)": "plus-045-test"}
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
 
@@ -120,10 +122,26 @@ def seed_policies() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def render_seeds(t: pd.DataFrame) -> str:
-    """The README's block of methods over training seeds (means of :func:`seed_policies` ``t``)."""
-    lines = ["Made by `make tables` from the committed studies (`analysis/results/ablations/`; every policy's "
-             "sha256 and evaluation in `MANIFEST.csv`); the development trials 1000-1099, each seed's policies "
+def test_seed_policies() -> pd.DataFrame:
+    """One row per policy behind :data:`TEST_SEED_ROWS` (each folder's ``tables.csv``), as :func:`seed_policies`;
+    refused unless every row was evaluated at one clean revision on one kind of machine."""
+    t = pd.concat([pd.read_csv(RESULTS / folder / "tables.csv").assign(row=label, study=folder)
+                   for label, folder in TEST_SEED_ROWS.items()], ignore_index=True)
+    for col in ("git_revision", "machine"):
+        if t[col].nunique() != 1:
+            raise TableError(f"seeds on the test block: rows from more than one {col}: {sorted(t[col].unique())}")
+    if t.git_revision.iloc[0].endswith("-dirty"):
+        raise TableError(f"seeds on the test block: a dirty revision ({t.git_revision.iloc[0]})")
+    t["policy"] = t.policy.map({"policy": "final", "best_policy": "selected"})
+    t["command"] = [_command({"command": json.loads(c)}) for c in t.command]
+    return t
+
+
+def render_seeds(t: pd.DataFrame, where: str = "the development trials 1000-1099") -> str:
+    """A block of methods over training seeds (means of :func:`seed_policies` or :func:`test_seed_policies` ``t``,
+    evaluated on ``where``)."""
+    lines = ["Made by `make tables` from the committed studies (`analysis/results/`; every policy's "
+             f"sha256 and evaluation in `MANIFEST.csv`); {where}, each seed's policies "
              "selected on validation seeds only.\n",
              "| method (release) | studies | seeds | selected: success % (per seed) | final: success % (per seed) | "
              "selected: collisions % | selected: speed m/s |", "|---|---|---|---|---|---|---|"]
@@ -131,7 +149,7 @@ def render_seeds(t: pd.DataFrame) -> str:
         sel, fin = g[g.policy == "selected"], g[g.policy == "final"]
         per = lambda d: " / ".join(f"{v:.0f}" for v in d.success_pct)  # noqa: E731
         seeds = " ".join(r.rsplit("-s", 1)[1] for r in sel.run)
-        studies = ", ".join(f"`{x.removeprefix('ablations/')}`" for x in SEED_ROWS[label])
+        studies = ", ".join(f"`{x.removeprefix('ablations/')}`" for x in g.study.unique())
         lines.append(f"| {label} | {studies} | {seeds} | **{sel.success_pct.mean():.1f}** ({per(sel)}) | "
                      f"**{fin.success_pct.mean():.1f}** ({per(fin)}) | {sel.collision_pct.mean():.1f} | "
                      f"{sel.mean_speed_mps.mean():.2f} |")
@@ -146,9 +164,9 @@ def _manifest_row(table: str, method: str, r, file: str, command: str, revision:
             r.seeds, file, command, revision, machine, sha]
 
 
-def manifest(seeds: pd.DataFrame) -> str:
-    """MANIFEST.csv: one line per row of every table and per policy behind the seeds block (``seeds``:
-    :func:`seed_policies`), with its provenance."""
+def manifest(seeds: pd.DataFrame, test_seeds: pd.DataFrame) -> str:
+    """MANIFEST.csv: one line per row of every table and per policy behind the two seeds blocks (``seeds``:
+    :func:`seed_policies`, ``test_seeds``: :func:`test_seed_policies`), with its provenance."""
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(COLUMNS)
@@ -158,9 +176,11 @@ def manifest(seeds: pd.DataFrame) -> str:
             w.writerow(_manifest_row(name, r.method, r, f"analysis/results/{folder}/table.csv", _command(info),
                                      info["git_revision"], info.get("machine", ""),
                                      info.get("policy_sha256", {}).get(r.method, "")))
-    for r in seeds.itertuples():
-        w.writerow(_manifest_row(f"seeds: {r.row}, {r.run}, {r.policy}", r.run.rsplit("-s", 1)[0], r,
-                                 f"analysis/results/{r.study}", r.command, r.git_revision, r.machine, r.policy_sha256))
+    for block, t in (("seeds", seeds), ("seeds-test", test_seeds)):
+        for r in t.itertuples():
+            w.writerow(_manifest_row(f"{block}: {r.row}, {r.run}, {r.policy}", r.run.rsplit("-s", 1)[0], r,
+                                     f"analysis/results/{r.study}", r.command, r.git_revision, r.machine,
+                                     r.policy_sha256))
     return out.getvalue()
 
 
@@ -174,16 +194,18 @@ def fill(text: str, name: str, block: str) -> str:
 
 def pages() -> dict[Path, str]:
     """Every page and the manifest as the committed results make them."""
-    seeds = seed_policies()
+    seeds, test_seeds = seed_policies(), test_seed_policies()
     blocks = [(name, shown_in, render(name)) for name, (_, shown_in) in TABLES.items()]
     blocks += [("seeds", SEED_PAGES, render_seeds(seeds))]
+    where = f"the test block, at `{test_seeds.git_revision[0][:12]}` on {test_seeds.machine[0]}"
+    blocks += [("seeds-test", SEED_PAGES, render_seeds(test_seeds, where))]
     blocks += [(name, shown_in, render_studies()) for name, shown_in in STUDY_BLOCKS.items()]
     out: dict[Path, str] = {}
     for name, shown_in, block in blocks:
         for page in shown_in:
             path = REPO / page
             out[path] = fill(out.get(path, path.read_text()), name, block)
-    out[MANIFEST] = manifest(seeds)
+    out[MANIFEST] = manifest(seeds, test_seeds)
     return out
 
 

@@ -25,6 +25,22 @@ def test_the_manifest_names_each_row_with_its_revision_machine_and_policy_hashes
     seeds = rows[rows.table.str.startswith("seeds: ")]  # the README's methods over training seeds
     assert len(seeds) == 2 * sum(len(tables.train_runs(s)) for st in tables.SEED_ROWS.values() for s in st)
     assert (seeds.policy_sha256.str.len() == 64).all() and (seeds.git_revision.str.len() >= 40).all()
+    test = rows[rows.table.str.startswith("seeds-test: ")]  # the same on the test block, one revision and machine
+    assert len(test) == sum(len(pd.read_csv(tables.RESULTS / f / "tables.csv")) for f in tables.TEST_SEED_ROWS.values())
+    assert (test.policy_sha256.str.len() == 64).all() and test.git_revision.nunique() == test.machine.nunique() == 1
+
+
+def test_seeds_on_the_test_block_from_two_kinds_of_machine_are_refused(tmp_path, monkeypatch):
+    for folder, machine in (("a", "AMD EPYC; numpy SIMD X86_V3"), ("b", "AMD EPYC; numpy SIMD X86_V3, AVX512_SKX")):
+        (tmp_path / folder).mkdir()
+        pd.DataFrame([{"run": "ours-s1", "policy": "policy", "git_revision": "ab" * 20, "machine": machine,
+                       "command": "[]"}]).to_csv(tmp_path / folder / "tables.csv", index=False)
+    monkeypatch.setattr(tables, "RESULTS", tmp_path)
+    monkeypatch.setattr(tables, "TEST_SEED_ROWS", {"x": "a", "y": "b"})
+    with pytest.raises(tables.TableError, match="more than one machine"):
+        tables.test_seed_policies()
+    monkeypatch.setattr(tables, "TEST_SEED_ROWS", {"x": "a"})
+    assert len(tables.test_seed_policies()) == 1
 
 
 def test_a_block_needs_its_markers_and_a_dirty_source_is_refused(tmp_path, monkeypatch):
