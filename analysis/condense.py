@@ -14,7 +14,8 @@ them at the commit docs/reproducibility.md names. Run: ``python -m analysis.cond
 :func:`shrink_steps` makes a committed per-step log small (``python -m analysis.condense --steps FILE [COLUMN
 ...]``, the columns to drop): float32, positions, speeds and references to 1 mm (1 mm/s, 1 mrad), lidar beams
 to 1 cm, each MPC plan every 5th point; y and y_ref keep float32's precision (a lane boundary lies at an exact
-offset, and rounding onto it would count crossings that did not happen).
+offset, and rounding onto it would count crossings that did not happen). :func:`pack_episodes` keeps a committed
+comparison's per-trial rows as parquet (``--episodes FOLDER ...``).
 """
 
 from __future__ import annotations
@@ -91,6 +92,17 @@ def collect(runs: dict[tuple[str, str], Path], out: Path) -> Path:
     return out
 
 
+def pack_episodes(folder: Path) -> Path:
+    """A committed comparison's per-trial rows as ``episodes.parquet`` (zstd) in place of its episodes.csv, the same
+    values (checked) in about a sixth of the bytes. ``python -m analysis.condense --episodes FOLDER ...``."""
+    rows = pd.read_csv(folder / "episodes.csv")
+    out = folder / "episodes.parquet"
+    rows.to_parquet(out, compression="zstd", index=False)
+    pd.testing.assert_frame_equal(pd.read_parquet(out), rows)
+    (folder / "episodes.csv").unlink()
+    return out
+
+
 #: per-step columns kept at float32's precision (see the module docstring) or not rounded at all (rewards, weights)
 _UNROUNDED = ("y", "y_ref", "solve_time_s", "reward")
 _UNROUNDED_PREFIXES = ("q_", "r_")
@@ -120,6 +132,9 @@ def _first(df: pd.DataFrame, *cols: str) -> pd.DataFrame:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--steps"]:
         print(shrink_steps(Path(sys.argv[2]), tuple(sys.argv[3:])))
+    elif sys.argv[1:2] == ["--episodes"]:
+        for folder in sys.argv[2:]:
+            print(pack_episodes(Path(folder)))
     elif sys.argv[1:2] == ["--collect"]:
         pairs = [a.split("=", 1) for a in sys.argv[3:]]
         print(collect({tuple(key.split(":", 1)): Path(folder) for key, folder in pairs}, Path(sys.argv[2])))

@@ -346,8 +346,10 @@ def table(run: Path) -> pd.DataFrame:
 
 
 def episodes(run: Path) -> pd.DataFrame:
-    """episodes.csv (one row per trial)."""
-    return pd.read_csv(Path(run) / "episodes.csv")
+    """One row per trial: a run's episodes.csv, or the episodes.parquet a committed results folder keeps instead
+    (``analysis.condense --episodes``)."""
+    packed = Path(run) / "episodes.parquet"
+    return pd.read_parquet(packed) if packed.exists() else pd.read_csv(Path(run) / "episodes.csv")
 
 
 def outcome_changes(before: Path, after: Path) -> pd.DataFrame:

@@ -2,7 +2,7 @@
 
 Reports crashes (any exception ends the run with it), NaN in the logs, resident-memory growth after
 the first 50 episodes (total and fitted per episode), open file descriptors, threads, temporary
-entries, episodes/s, and every fallback and ego-lost count; writes ``soak.csv`` and ``soak_rss.png``.
+entries, episodes/s, and every fallback and ego-lost count; writes ``soak.parquet`` and ``soak_rss.png``.
 Run: ``.venv/bin/python benchmarks/soak.py [--episodes 1000] [--max-steps 100] [--out analysis/results/soak]``.
 """
 
@@ -37,7 +37,7 @@ def main() -> None:
     df = soak(cfg, args.episodes, {}, args.seed, Progress(args.episodes, "soak", every_s=10.0))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    df.to_csv(out / "soak.csv", index=False)
+    df.to_parquet(out / "soak.parquet", compression="zstd", index=False)
     g = growth(df, args.warmup)
     fig, ax = plt.subplots(figsize=(7, 3.2))
     ax.plot(df.episode, df.rss_mb, lw=1)
