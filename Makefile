@@ -68,8 +68,8 @@ study: setup
 		--seeds $(subst $(space),$(comma),$(strip $(SEEDS))) --traffic $(TRAFFIC) --train.workers $(WORKERS) \
 		--workers $(WORKERS) --trials $(TRIALS) --seed 1000 --out $(STUDY) $(ARGS)
 
-# Table I, the headline: all five methods (ours-plus too) on the release's test block (100 trial seeds never used in development,
-# latent_mpc.config.TEST_BLOCK) of simplified traffic, shipped policies; refused from a dirty tree.
+# Table I, the headline: all five methods (ours-plus too) on the release's test block (100 trial seeds never used
+# in development, latent_mpc.config.TEST_BLOCK) of simplified traffic, shipped policies; refused from a dirty tree.
 compare: setup
 	$(BIN)/python -m latent_mpc compare --trials $(TRIALS) --split test --traffic simplified --workers $(WORKERS) $(ARGS)
 

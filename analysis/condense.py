@@ -94,7 +94,7 @@ def collect(runs: dict[tuple[str, str], Path], out: Path) -> Path:
 
 def pack_episodes(folder: Path) -> Path:
     """A committed comparison's per-trial rows as ``episodes.parquet`` (zstd) in place of its episodes.csv, the same
-    values (checked) in about a sixth of the bytes. ``python -m analysis.condense --episodes FOLDER ...``."""
+    values (checked) in less than half the bytes. ``python -m analysis.condense --episodes FOLDER ...``."""
     rows = pd.read_csv(folder / "episodes.csv")
     out = folder / "episodes.parquet"
     rows.to_parquet(out, compression="zstd", index=False)

@@ -29,8 +29,8 @@ KINDS = ("train", "compare", "steps", "noise", "transfer", "references", "plus")
 #: ``<method>-s<seed>`` (ours' recipe study: its adopted ablation ``lrdecay-v50``, seeds 18-20); ``pick('train')`` is
 #: the run the shipped ours policy comes from; ``compare`` the release's Table I on the test block. ``steps`` is a small comparison with per-step logs (Table I's first
 #: trials), small enough to commit; ``references`` the shipped ours on all of Table I's trials with the
-#: per-step columns its references need; ``plus`` the shipped ours-plus on a few development trials, with what its
-#: constraints kept clear of.
+#: per-step columns its references need; ``plus`` the shipped ours-plus on one development trial, with what its
+#: perception found.
 RESULTS = {"train": "ablations/lrdecay-v50", "compare": "compare-test-e945d39", "steps": "compare-steps",
            "noise": "noise-lrdecay-v50", "transfer": "transfer-lrdecay-v50", "references": "table1-ours-steps",
            "plus": "ours-plus-steps"}
@@ -399,8 +399,9 @@ def references_vs_traffic(run: Path, method: str = "ours") -> pd.DataFrame:
 
 
 def perceived(run: Path, method: str = "ours-plus") -> pd.DataFrame:
-    """Per step of ``method``: how many objects its constraints kept clear of (``seen``, from its lidar) and the
-    distance from the ego to the nearest one's centre (``nearest_seen_m``, NaN without any) [m]."""
+    """Per step of ``method``: how many objects its perception found in the lidar scan (``seen``; its MPC keeps clear
+    of the ``mpc.perceived_obstacles`` nearest) and the distance from the ego to the nearest one's centre
+    (``nearest_seen_m``, NaN without any) [m]."""
     s = steps(run, ["method", "episode", "t", "X", "Y", "seen_X", "seen_Y"])
     s = s[s.method == method]
     boxes = lambda v: np.asarray(v if isinstance(v, (list, np.ndarray)) else [], dtype=float)  # noqa: E731 (reset: NaN)

@@ -131,7 +131,7 @@ def test_seed_policies() -> pd.DataFrame:
     for col in ("git_revision", "machine"):
         if t[col].nunique() != 1:
             raise TableError(f"seeds on the test block: rows from more than one {col}: {sorted(t[col].unique())}")
-    if t.git_revision.iloc[0].endswith("-dirty"):
+    if str(t.git_revision.iloc[0]).endswith("-dirty"):
         raise TableError(f"seeds on the test block: a dirty revision ({t.git_revision.iloc[0]})")
     t["policy"] = t.policy.map({"policy": "final", "best_policy": "selected"})
     t["command"] = [_command({"command": json.loads(c)}) for c in t.command]
