@@ -32,7 +32,7 @@ MANIFEST = RESULTS / "MANIFEST.csv"
 #: table name -> (results folder under analysis/results, the pages that show it)
 TABLES = {
     "headline": ("compare-test-e945d39", ("README.md", "docs/results.md")),
-    "dev": ("compare-dev-efff605", ("README.md", "docs/results.md")),
+    "dev": ("compare-dev-e945d39", ("README.md", "docs/results.md")),
     "winding": ("compare-winding-test-49de0f1", ("docs/results.md",)),
     "lanedrop": ("compare-lanedrop-test-e945d39", ("docs/results.md",)),
 }

@@ -207,6 +207,27 @@ def test_a_merge_sends_its_ramp_cars_into_the_main_lanes_ahead_of_the_ego():
         road_env("lanedrop", **{"env.traffic.ramp_count": 1})
 
 
+def test_every_ramp_car_is_placed_clear_of_the_next_and_a_crowded_ramp_is_refused():
+    from latent_mpc.config import PASSENGER
+    from latent_mpc.sim.traffic import TrafficError, ramp_positions
+
+    cars = (PASSENGER,) * 3
+    for seed in range(200):  # two independent draws overlapped on 17 of the test block's 100 merge trials
+        pos = ramp_positions(np.random.default_rng(seed), cars, 150.0, 4.0)
+        assert len(pos) == 3 and np.all(np.diff(pos) >= PASSENGER.length_m + 4.0)
+        assert 0.15 * 150 <= pos[0] and pos[-1] <= 0.75 * 150
+    assert ramp_positions(np.random.default_rng(0), (), 150.0, 4.0) == []
+    with pytest.raises(TrafficError, match="do not fit"):
+        ramp_positions(np.random.default_rng(0), cars * 4, 60.0, 4.0)
+    env = road_env("merge", **{"env.traffic.mode": "simplified"})
+    try:
+        for seed in (877179296, 48074769, 764536449):  # test-block trials SUMO could not fill before
+            _, info = env.reset(seed=seed)
+            assert len(info["oracle_ids"]) == 6
+    finally:
+        env.close()
+
+
 def test_a_users_open_route_through_their_own_net_runs_and_a_route_that_is_not_connected_is_refused(tmp_path):
     from latent_mpc.sim.network import build_route
 

@@ -18,7 +18,7 @@ from latent_mpc.sim.geometry import (box_corners, boxes_overlap, footprint_later
 from latent_mpc.sim.lidar import Lidar, range_rate
 from latent_mpc.sim.network import check_road, preflight, read_road, road_net
 from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_routes
-from latent_mpc.sim.traffic import TrafficError, sample_spawns
+from latent_mpc.sim.traffic import TrafficError, ramp_positions, sample_spawns
 from latent_mpc.sim.vehicle import bicycle_step, effective_control
 
 ENV_ID = "latent_mpc/RingRoad-v0"
@@ -152,7 +152,7 @@ class RingRoadEnv(gym.Env):
         on_ramp = cfg.traffic.ramp_count
         spawns = sample_spawns(rng, self.types[:len(self.types) - on_ramp], cfg.traffic, lanes, lane,
                                cfg.ego.length_m, exists=exists)
-        ramp_at = [float(p) for p in rng.uniform(0.15, 0.75, on_ramp) * road.ramp_length_m] if on_ramp else []
+        ramp_at = ramp_positions(rng, self.types[len(self.types) - on_ramp:], road.ramp_length_m, cfg.traffic.min_gap_m)
 
         self.sim.start(sumo_seed)
         k, pos = self.road.lane_position(s0 + cfg.ego.length_m / 2, lane)
@@ -167,7 +167,7 @@ class RingRoadEnv(gym.Env):
         self.sim.step()
         if self.sim.pending():
             raise TrafficError(f"SUMO could not insert {self.sim.pending()} of {len(self.ids) + 1} vehicles "
-                               "(too dense for the ring?)")
+                               "(too dense for the road?)")
         self.sim.prepare_ego()
         self.sim.subscribe([EGO_ID] + self.ids)
 

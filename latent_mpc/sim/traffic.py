@@ -41,3 +41,18 @@ def sample_spawns(rng: np.random.Generator, types: tuple[VehicleType, ...], cfg:
             raise TrafficError(f"could not place {len(types)} participants with {cfg.min_gap_m} m gaps between "
                                f"{cfg.spawn_min_ahead_m} and {cfg.spawn_max_ahead_m} m ahead on {lanes} lanes")
     return out
+
+
+def ramp_positions(rng: np.random.Generator, types: tuple[VehicleType, ...], ramp_length_m: float,
+                   min_gap_m: float) -> list[float]:
+    """Where the on-ramp's cars start along the ramp [m]: one per equal slot of its 15-75 % stretch, drawn
+    uniformly inside its slot kept a car length and the bumper gap clear of the next, so SUMO can insert
+    every one (two independent draws could overlap). One draw per car, as many as before."""
+    n = len(types)
+    if n == 0:
+        return []
+    edges = ramp_length_m * (0.15 + 0.6 * np.arange(n + 1) / n)
+    clear = np.array([t.length_m for t in types]) + min_gap_m
+    if np.any(np.diff(edges) <= clear):
+        raise TrafficError(f"{n} cars do not fit on a {ramp_length_m:.0f} m ramp with gaps of {min_gap_m} m")
+    return [float(p) for p in rng.uniform(edges[:-1], edges[1:] - clear)]
