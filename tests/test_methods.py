@@ -68,7 +68,7 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     assert main(["compare", *SHORT, "--traffic", "simplified", "--policy-ours", str(policies[0]),
                  "--policy-vanilla", str(policies[1]), "--out", str(out)]) == 0
     table = pd.read_csv(out / "table.csv")
-    assert table.method.tolist() == ["ours", "vanilla-rl", "hard-mpc", "soft-mpc"]
+    assert table.method.tolist() == ["ours", "ours-plus", "vanilla-rl", "hard-mpc", "soft-mpc"]  # ours-plus: shipped
     for col in ("method", "trials", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps",
                 "solve_time_mean_s", "solve_time_median_s", "solve_time_p95_s", "success_ci_low_pct",
                 "success_ci_high_pct", "converged_pct", "fallback_pct"):
@@ -77,10 +77,10 @@ def test_compare_two_trials_all_methods(policies, tmp_path):
     assert table.set_index("method").loc["vanilla-rl", "solves"] == 0
     assert table.set_index("method").loc["hard-mpc", "solve_time_median_s"] > 0
     t = table.set_index("method")
-    assert t.loc[["ours", "hard-mpc", "soft-mpc"], "converged_pct"].min() >= 97.0  # the converged MPCs
+    assert t.loc[["ours", "ours-plus", "hard-mpc", "soft-mpc"], "converged_pct"].min() >= 97.0  # the converged MPCs
     assert np.isnan(t.loc["vanilla-rl", "converged_pct"])
     ep = pd.read_csv(out / "episodes.csv")
-    assert len(ep) == 8 and set(ep.seed) == {5, 6}
+    assert len(ep) == 10 and set(ep.seed) == {5, 6}
     steps = pd.read_parquet(out / "steps.parquet")
     ours = steps[steps.method == "ours"]
     assert ours.x_ref.notna().sum() > 0 and ours.q_y_ref.notna().sum() > 0 and "plan_X" in steps.columns
@@ -141,7 +141,8 @@ def test_noise_and_transfer_commands(policies, tmp_path):
     assert main(["noise", *SHORT, "--levels", "0,10", "--policy-ours", str(policies[0]),
                  "--out", str(tmp_path / "noise")]) == 0
     t = pd.read_csv(tmp_path / "noise" / "table.csv")
-    assert t.noise_pct.tolist() == [0, 10] and "loss_pct_points" in t
+    assert set(t.method) == {"ours", "ours-plus"} and "loss_pct_points" in t  # ours-plus: its shipped policy
+    assert t[t.method == "ours"].noise_pct.tolist() == [0, 10]
     assert main(["transfer", *SHORT, "--policy-ours", str(policies[0]), "--policy-vanilla", str(policies[1]),
                  "--out", str(tmp_path / "tr")]) == 0
     t = pd.read_csv(tmp_path / "tr" / "table.csv")

@@ -14,7 +14,7 @@ SOAK_MB_PER_EPISODE = 0.0187
 def test_short_soak_has_no_nan_and_bounded_growth():
     cfg = replace_path(Config(), "env.episode.max_steps", 25)
     df = soak(cfg, 64, {}, seed=90_000)
-    assert len(df) == 64 and set(df.method) == {"ours", "vanilla-rl", "hard-mpc", "soft-mpc"}
+    assert len(df) == 64 and set(df.method) == {"ours", "ours-plus", "vanilla-rl", "hard-mpc", "soft-mpc"}
     assert set(df.traffic) == {"full", "simplified"}
     assert (df.nan_columns == "").all() and not df.nan_in_summary.any()
     g = growth(df, warmup=16)
