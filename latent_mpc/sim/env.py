@@ -149,10 +149,9 @@ class RingRoadEnv(gym.Env):
             lanes = int(road.lanes_at(s0))
             lane = min(lane, lanes - 1)
             exists = lambda ahead, ln: road.sumo_lane(s0, ln, s0 + ahead) >= 0  # noqa: E731
-        on_ramp = cfg.traffic.ramp_count
-        spawns = sample_spawns(rng, self.types[:len(self.types) - on_ramp], cfg.traffic, lanes, lane,
-                               cfg.ego.length_m, exists=exists)
-        ramp_at = ramp_positions(rng, self.types[len(self.types) - on_ramp:], road.ramp_length_m, cfg.traffic.min_gap_m)
+        placed = len(self.types) - cfg.traffic.ramp_count  # the participants placed on the road; the rest on the ramp
+        spawns = sample_spawns(rng, self.types[:placed], cfg.traffic, lanes, lane, cfg.ego.length_m, exists=exists)
+        ramp_at = ramp_positions(rng, self.types[placed:], road.ramp_length_m, cfg.traffic.min_gap_m)
 
         self.sim.start(sumo_seed)
         k, pos = self.road.lane_position(s0 + cfg.ego.length_m / 2, lane)
