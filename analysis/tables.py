@@ -60,9 +60,13 @@ def _source(folder: str) -> tuple[pd.DataFrame, dict]:
         if not (root / f).exists():
             raise TableError(f"{root / f}: missing (the table's source)")
     info = json.loads((root / "run.json").read_text())
-    if str(info.get("git_revision", "")).endswith("-dirty"):
-        raise TableError(f"{root}: made at a dirty revision ({info['git_revision']}); tables come from commits")
+    _refuse_dirty(str(info.get("git_revision", "")), str(root))
     return pd.read_csv(root / "table.csv"), info
+
+
+def _refuse_dirty(revision: str, source: str) -> None:
+    if revision.endswith("-dirty"):
+        raise TableError(f"{source}: made at a dirty revision ({revision}); tables come from commits")
 
 
 def _command(info: dict) -> str:
@@ -132,8 +136,7 @@ def test_seed_policies() -> pd.DataFrame:
     for col in ("git_revision", "machine"):
         if t[col].nunique() != 1:
             raise TableError(f"seeds on the test block: rows from more than one {col}: {sorted(t[col].unique())}")
-    if str(t.git_revision.iloc[0]).endswith("-dirty"):
-        raise TableError(f"seeds on the test block: a dirty revision ({t.git_revision.iloc[0]})")
+    _refuse_dirty(str(t.git_revision.iloc[0]), "seeds on the test block")
     t["policy"] = t.policy.map({"policy": "final", "best_policy": "selected"})
     t["command"] = [_command({"command": json.loads(c)}) for c in t.command]
     return t
