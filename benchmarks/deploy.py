@@ -1,15 +1,16 @@
-"""The exported controller against the platform's own ours: equivalence, latency on one core, and (with
-``--trials``) the harness driving all of Table I's trials with it.
+"""The exported controller against the platform's own ours (or ours-plus: ``--method``): equivalence, latency
+on one core, and (with ``--trials``) the harness driving all of Table I's trials with it.
 
-1. Exports the policy (default: the shipped ``policies/ours.pt``).
-2. Lockstep on ``--episodes`` Table I episodes (seeds 1000+): the platform's ours drives and the export acts
+1. Exports the policy (default: the method's shipped ``policies/<method>.pt``).
+2. Lockstep on ``--episodes`` Table I episodes (seeds 1000+): the platform's method drives and the export acts
    on every one of its observations (with the environment's double-precision state); per step the gap in z
    and in (a, delta). Then the export drives the same episodes itself in a process without torch, pinned to
    one core with onnxruntime on one thread: its ``act()`` and MPC solve times.
-3. ``--trials N``: ``compare --methods ours`` on Table I's first N trials with the policy file and with the
+3. ``--trials N``: ``compare --methods <method>`` on Table I's first N trials with the policy file and with the
    export, same machine, trial by trial.
 
-``python benchmarks/deploy.py [--episodes 20] [--trials 100] [--out DIR]``; prints Markdown tables.
+``python benchmarks/deploy.py [--method ours|ours-plus] [--episodes 20] [--trials 100] [--out DIR]``; prints
+Markdown tables.
 """
 
 from __future__ import annotations
@@ -94,13 +95,13 @@ def report(df: pd.DataFrame, lat: dict) -> str:
         f"{100 * np.mean(lat['converged']):.2f} |"])
 
 
-def table1(policy: Path, export: Path, trials: int, out: Path) -> str:
+def table1(method: str, policy: Path, export: Path, trials: int, out: Path) -> str:
     """Table I's first ``trials`` trials with the policy file and with the export, trial by trial."""
     runs = {}
     for name, pol in (("platform", policy), ("export", export)):
         runs[name] = out / f"table1-{name}"
         if not (runs[name] / "table.csv").exists():
-            assert cli(["compare", "--methods", "ours", "--policy-ours", str(pol), "--trials", str(trials), "--seed",
+            assert cli(["compare", "--methods", method, f"--policy-{method}", str(pol), "--trials", str(trials), "--seed",
                         "1000", "--workers", "2", "--eval.log-steps", "false", "--out", str(runs[name])]) == 0
     ep = {k: pd.read_csv(v / "episodes.csv").set_index("seed") for k, v in runs.items()}
     tab = {k: pd.read_csv(v / "table.csv").iloc[0] for k, v in runs.items()}
@@ -115,18 +116,20 @@ def table1(policy: Path, export: Path, trials: int, out: Path) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--policy", default=str(default_policy("ours")))
+    ap.add_argument("--method", default="ours", choices=("ours", "ours-plus"))
+    ap.add_argument("--policy", default=None, help="the policy file (default: the method's shipped one)")
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--trials", type=int, default=0)
     ap.add_argument("--out", default=None, help="keep the export and the tables here")
     args = ap.parse_args()
+    policy = Path(args.policy or default_policy(args.method))
     out = Path(args.out or tempfile.mkdtemp(prefix="deploy-"))
     export = out / "export"
     if not (export / "manifest.json").exists():
-        assert cli(["export", "--policy", args.policy, "--out", str(export)]) == 0
+        assert cli(["export", "--policy", str(policy), "--method", args.method, "--out", str(export)]) == 0
     if args.trials:
-        print(table1(Path(args.policy), export, args.trials, out))
-    df = equivalence(Path(args.policy), export, args.episodes)
+        print(table1(args.method, policy, export, args.trials, out))
+    df = equivalence(policy, export, args.episodes)
     df.to_csv(out / "lockstep.csv", index=False)
     print(report(df, latency(export, args.episodes)))
 

@@ -172,7 +172,8 @@ def _eval_args(p: argparse.ArgumentParser, methods: str | None) -> None:
         p.add_argument("--policy-ours", default=None, help="policy file of ours, or an export directory (python -m "
                        "latent_mpc export) whose controller then drives (default policies/ours.pt)")
         p.add_argument("--policy-vanilla", default=None, help="policy of vanilla-rl (default policies/vanilla-rl.pt)")
-        p.add_argument("--policy-ours-plus", default=None, help="policy of ours-plus (default policies/ours-plus.pt)")
+        p.add_argument("--policy-ours-plus", default=None, help="policy of ours-plus, or an export directory "
+                       "(default policies/ours-plus.pt)")
     p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="shortcut for --eval.backend: local processes (default) or a Ray cluster")
     p.add_argument("--ray-address", default=None, help="shortcut for --eval.ray-address (join this Ray cluster)")

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def exports(tmp_path_factory):
     root = tmp_path_factory.mktemp("exports")
-    for method in ("ours", "vanilla-rl"):
+    for method in ("ours", "vanilla-rl", "ours-plus"):
         assert main(["export", "--policy", str(default_policy(method)), "--method", method,
                      "--out", str(root / method)]) == 0
     return root
@@ -41,18 +41,43 @@ def test_the_manifest_describes_the_export(exports):
         "sha256"]
 
 
-def test_the_exported_controller_drives_as_the_platform_on_its_observations(exports):
+@pytest.mark.parametrize("method", ["ours", "ours-plus"])
+def test_the_exported_controller_drives_as_the_platform_on_its_observations(exports, method):
     """In lockstep on a seeded Table I episode: the decisions agree to float64 rounding (ONNX and torch sum
-    in other orders), and so do the commands, warm starts included, through the first decisions: the MPC
-    inside the export is the platform's (bit for bit given the same z: test_mpc's save/load test)."""
+    in other orders) and the commands exactly, warm starts and (ours-plus) perception included: the MPC inside
+    the export is the platform's (bit for bit given the same z: test_mpc's save/load test), and both round z to
+    the tracker's grid, on which the two actors' last bits do not show."""
     from latent_mpc.harness.deployed import lockstep
 
-    steps = list(lockstep(make_config({"env.traffic.mode": "simplified"}), default_policy("ours"), exports / "ours",
-                          [1000], max_steps=40))
+    steps = list(lockstep(make_config({"env.traffic.mode": "simplified"}), default_policy(method), exports / method,
+                          [1000], max_steps=60))
     low, high = (np.array(b) for b in Config().mpc.ranges.low_high())
-    assert len(steps) == 40
+    assert len(steps) == 60
     assert max(np.max(np.abs(z - zd) / (high - low)) for _, _, z, _, zd, _, _, _ in steps) < 1e-12
-    assert max(np.max(np.abs(u - ud)) for _, k, _, u, _, ud, _, _ in steps if k < 15) < 1e-6
+    assert max(np.max(np.abs(u - ud)) for _, k, _, u, _, ud, _, _ in steps) < 1e-6
+
+
+def test_ours_plus_perceives_from_the_pose_on_its_map(exports):
+    """Ours-plus' export reads its road from map.json (the platform's, bit for bit), refuses to act without the
+    ego's pose, and without the frenet state takes the pose's own in the map's frame."""
+    from latent_mpc.harness.deployed import inputs
+    from latent_mpc.sim import RingRoadEnv
+
+    c = Controller.load(exports / "ours-plus")
+    env = RingRoadEnv(make_config({"env.traffic.mode": "simplified"}).env)
+    try:
+        obs, info = env.reset(seed=1000)
+        line = env.road.centerline
+        assert np.array_equal(c.road.line.points, line.points) and c.road.half_width_m == env.road.half_width_m
+        with pytest.raises(ObservationError, match="pose"):
+            c.act(obs)
+        o, frenet, x_goal, pose = inputs(obs, info)
+        c.act(o, pose=pose)
+        state = c.solution.x[0]  # the plan starts at the state the controller derived
+        assert np.allclose(state[1:3], frenet[1:3], atol=1e-9) and abs(state[3] - frenet[3]) < 1e-5
+        assert c.status.source == "mpc" and c.status.objects >= 0
+    finally:
+        env.close()
 
 
 def test_the_exported_vanilla_actor_is_the_policy(exports):
@@ -124,18 +149,24 @@ def test_a_damaged_or_mismatched_export_is_refused_at_load_with_what_differs(exp
 
 def test_the_runtime_imports_neither_torch_nor_the_simulator(exports):
     """In a process where importing torch, TorchRL, tensordict, gymnasium or libsumo fails, an export loads
-    and acts."""
+    and acts (ours-plus perceiving the return it is given)."""
     code = ("import sys\n"
             "for m in ('torch', 'torchrl', 'tensordict', 'gymnasium', 'libsumo', 'sumolib'):\n"
             "    sys.modules[m] = None  # import m now raises ImportError\n"
             "import numpy as np\n"
             "from latent_mpc.deploy import Controller\n"
+            "obs = np.r_[100.0, 0.0, 0.0, 5.0, np.full(73, 50.0)]\n"
             f"c = Controller.load({str(exports / 'ours')!r})\n"
-            "a, d = c.act(np.r_[100.0, 0.0, 0.0, 5.0, np.full(73, 50.0)])\n"
-            "print(c.status.source, np.isfinite([a, d]).all())\n")
+            "a, d = c.act(obs)\n"
+            "print(c.status.source, np.isfinite([a, d]).all())\n"
+            f"c = Controller.load({str(exports / 'ours-plus')!r})\n"
+            "obs[4 + 36] = 12.0  # a return straight ahead\n"
+            "p = c.road.line.points\n"
+            "a, d = c.act(obs, pose=np.r_[p[0], np.arctan2(*(p[1] - p[0])[::-1])])\n"
+            "print(c.status.source, c.status.objects, np.isfinite([a, d]).all())\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["mpc", "True"]
+    assert out.stdout.split() == ["mpc", "True", "mpc", "1", "True"]
 
 
 def test_the_harness_drives_with_an_export(exports, tmp_path):

@@ -137,7 +137,7 @@ def test_an_open_route_with_a_lane_drop_is_driven_and_its_ended_lane_is_off_the_
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    from latent_mpc.sim.env import ROAD_ENV_ID
+    from latent_mpc.sim import ROAD_ENV_ID
 
     assert "lanedrop" in scenario_names()
     cfg = make_config({"env.scenario": "lanedrop"})

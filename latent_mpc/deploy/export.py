@@ -1,9 +1,10 @@
 """``python -m latent_mpc export``: a trained policy as a controller that runs without torch or SUMO.
 
 Writes ``actor.onnx`` (the deterministic policy with its observation scaling and action mapping inside,
-in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours
-``mpc/`` (the reference MPC's CasADi functions, serialized: the fatrop solver, its roll-outs, cost and
-trajectory maps and the bounds), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC
+in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours and
+ours-plus ``mpc/`` (the reference MPC's CasADi functions, serialized: the fatrop solver, its roll-outs, cost and
+trajectory maps and the bounds; ours-plus' GuardedMPC with its clearance slots), for ours-plus ``map.json`` (the
+road its perception places the lidar's returns on: ``sim.geometry.LaneMap``), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC
 settings, the sha256 of every file, the source policy and revision). The ONNX graph is checked against the
 platform's policy on random observations before the export is written. This module runs on the platform (torch, SUMO);
 ``latent_mpc.deploy.runtime`` reads what it writes.
@@ -22,8 +23,7 @@ import torch
 from latent_mpc import __version__
 from latent_mpc.atomic import sha256_file, write_text
 from latent_mpc.config import Config, to_dict
-from latent_mpc.control import ReferenceMPC
-from latent_mpc.deploy.runtime import EXPORT_FORMAT, MANIFEST, ExportError
+from latent_mpc.deploy.runtime import EXPORT_FORMAT, MANIFEST, MAP, MPCS, ExportError
 from latent_mpc.harness.rundir import git_revision, machine, package_versions
 from latent_mpc.learning.policy import load_policy, policy_config
 from latent_mpc.learning.sac import DeterministicPolicy
@@ -34,13 +34,15 @@ Z_NAMES = [f"{n}_ref" for n in STATE_NAMES] + [f"q_{n}" for n in STATE_NAMES]
 Z_UNITS = ["m (ahead of the ego)", "m", "rad", "m/s", "-", "-", "-", "-"]
 
 
-def _observation_layout(cfg: Config) -> dict:
-    """Names, units and physical ranges of the observation's entries (the environment's own ranges)."""
+def _observation_layout(cfg: Config) -> tuple[dict, dict]:
+    """Names, units and physical ranges of the observation's entries (the environment's own ranges), and the
+    scenario's road as a map (``LaneMap.to_dict``)."""
     from latent_mpc.sim import RingRoadEnv
 
     env = RingRoadEnv(cfg.env)
     try:
         low, high = env.feature_ranges()
+        road = env.road.lane_map.to_dict()
     finally:
         env.close()
     n = cfg.env.lidar.beams
@@ -48,19 +50,17 @@ def _observation_layout(cfg: Config) -> dict:
              "to the centerline)", "v_mps (speed)"] + [f"lidar_{i}_m" for i in range(n)]
     names += [f"lidar_rate_{i}_mps" for i in range(n)] if cfg.env.lidar.rate else []
     return {"size": len(low), "names": names, "low": low.tolist(), "high": high.tolist(),
-            "lidar": dataclasses.asdict(cfg.env.lidar)}
+            "lidar": dataclasses.asdict(cfg.env.lidar)}, road
 
 
 def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None = None, check: int = 256) -> Path:
     """Export the ``method`` policy file ``policy`` into ``out`` (created; must not hold an export)."""
     policy, out = Path(policy), Path(out)
-    if method == "ours-plus":  # its controller perceives obstacles from the lidar, which the runtime does not yet
-        raise ExportError("export: ours-plus is not exportable yet (the deployed runtime has no perception); "
-                          "export ours or vanilla-rl")
     if (out / MANIFEST).exists():
         raise FileExistsError(f"{out} already holds an export ({MANIFEST}); choose another --out")
     cfg = policy_config(cfg or Config(), method, policy)
-    layout = _observation_layout(cfg)
+    layout, road = _observation_layout(cfg)
+    planned = method in MPCS
     agent = load_policy(policy, method, layout["size"], cfg)
     actor = DeterministicPolicy(agent).eval()
     out.mkdir(parents=True, exist_ok=True)
@@ -69,8 +69,10 @@ def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None 
                       dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, opset_version=OPSET,
                       dynamo=False)
     _check_actor(out / "actor.onnx", actor, layout, check)
-    if method == "ours":
-        ReferenceMPC(cfg.mpc).save(out / "mpc")
+    if planned:
+        MPCS[method](cfg.mpc).save(out / "mpc")
+    if method == "ours-plus":
+        write_text(out / MAP, json.dumps(road))
     side = policy.with_suffix(".json")
     source = json.loads(side.read_text()) if side.exists() else {}
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
@@ -80,11 +82,12 @@ def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None 
     manifest = {
         "format": EXPORT_FORMAT, "method": method, "files": {f: sha256_file(out / f) for f in files},
         "observation": layout,
-        "action": {"names": Z_NAMES if method == "ours" else ["a_mps2", "delta_rad"],
-                   "units": Z_UNITS if method == "ours" else ["m/s^2", "rad"],
+        "action": {"names": Z_NAMES if planned else ["a_mps2", "delta_rad"],
+                   "units": Z_UNITS if planned else ["m/s^2", "rad"],
                    "low": agent.low.tolist(), "high": agent.high.tolist()},
         "decision_every": agent.every, "step_s": cfg.env.step_s, "vehicle": to_dict(cfg.env.ego),
-        "mpc": to_dict(cfg.mpc) if method == "ours" else None,
+        "mpc": to_dict(cfg.mpc) if planned else None,
+        "perception": {"map": MAP, "step_s": cfg.env.step_s} if method == "ours-plus" else None,
         "source": {"policy": str(policy), "policy_sha256": sha256_file(policy),
                    "run": source.get("source_run"), "git_revision": source.get("git_revision"),
                    "training": {k: source.get(k) for k in ("command", "seed")}},

@@ -21,7 +21,7 @@ from latent_mpc.control import GuardedMPC, ReferenceMPC, ReferenceTracker
 from latent_mpc.methods.common import mpc_log, perceived_log
 from latent_mpc.sim import RingRoadEnv
 from latent_mpc.sim.lidar import beam_angles
-from latent_mpc.sim.perception import COLUMNS, objects, returns_in_frame, track
+from latent_mpc.sim.perception import COLUMNS, perceive
 
 
 class LatentMPCEnv(gym.Wrapper):
@@ -59,12 +59,7 @@ class LatentMPCEnv(gym.Wrapper):
 
     def _perceive(self) -> np.ndarray:
         """The objects the last observation's lidar scan shows, tracked from the scan before (ours-plus)."""
-        env, ego = self.env.unwrapped, self._info["ego_frenet"]
-        lidar = env.cfg.lidar
-        points = returns_in_frame(self._obs[4:4 + lidar.beams], self._beams, lidar.range_m, self._info["ego_global"],
-                                  ego[0], env.road.centerline, lidar.mount_x_m)
-        road = env.road  # an open road's boundaries where each return lies; a ring's are +-half_width
-        bounds = None if road.closed else road.bounds_at(points[:, 0])
-        self._seen = track(objects(points, road.half_width_m, np.asarray(ego[:2]), bounds=bounds), self._seen,
-                           env.cfg.step_s)
+        env, lidar = self.env.unwrapped, self.env.unwrapped.cfg.lidar
+        self._seen = perceive(self._obs[4:4 + lidar.beams], self._beams, lidar, self._info["ego_global"],
+                              self._info["ego_frenet"][:2], env.road.lane_map, self._seen, env.cfg.step_s)
         return self._seen

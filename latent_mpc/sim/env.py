@@ -21,7 +21,6 @@ from latent_mpc.sim.sumo import EGO_ID, EGO_TYPE, SumoError, SumoSim, write_rout
 from latent_mpc.sim.traffic import TrafficError, ramp_positions, sample_spawns
 from latent_mpc.sim.vehicle import bicycle_step, effective_control
 
-ENV_ID = "latent_mpc/RingRoad-v0"
 #: Columns of ``info['oracle']``: centerline-frame pose, global centre pose, speed, size, lane.
 ORACLE_COLUMNS = ("x", "y", "psi", "X", "Y", "yaw", "speed", "length", "width", "lane")
 REWARD_TERMS = ("forward", "speed", "coll", "road", "steer", "time", "head")
@@ -325,16 +324,8 @@ class RingRoadEnv(gym.Env):
         self._tmp.cleanup()
 
 
-ROAD_ENV_ID = "latent_mpc/Road-v0"
-
-
 def road_env(scenario: str = "ring", oracle: bool = True, **values) -> RingRoadEnv:
-    """The environment of a scenario (``gymnasium.make(ROAD_ENV_ID, scenario=..., **{"env.x": v})``): its
+    """The environment of a scenario (``gymnasium.make(sim.ROAD_ENV_ID, scenario=..., **{"env.x": v})``): its
     EnvConfig made as every command makes it, dotted ``env.`` values over the scenario's."""
     return RingRoadEnv(make_config({**values, "env.scenario": scenario}).env, oracle=oracle)
 
-
-if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="latent_mpc.sim.env:RingRoadEnv")
-if ROAD_ENV_ID not in gym.registry:
-    gym.register(id=ROAD_ENV_ID, entry_point="latent_mpc.sim.env:road_env")

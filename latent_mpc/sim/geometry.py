@@ -97,6 +97,53 @@ class Polyline:
         return np.hstack([self.starts, self.starts + self.vectors])
 
 
+@dataclass(frozen=True)
+class LaneMap:
+    """A road as a vehicle's map holds it: its reference line (the centerline frame's), the lane width and the
+    lane count along x. Lanes are stacked from the left boundary, the reference lanes' (|y| = half their width);
+    a lane added or dropped is on the right."""
+
+    line: Polyline
+    lanes: int  # the reference lane count
+    lane_width_m: float
+    lane_sets: tuple[tuple[float, int], ...] = ()  # (x where it begins [m], lanes) along an open route
+
+    @property
+    def half_width_m(self) -> float:
+        """|y| of the reference lanes' boundaries [m]."""
+        return self.lanes * self.lane_width_m / 2.0
+
+    def lanes_at(self, x_m: np.ndarray | float) -> np.ndarray:
+        """The number of lanes at x (the reference count everywhere without lane sets) [-]."""
+        x = np.asarray(x_m, dtype=float)
+        if not self.lane_sets:
+            return np.full(x.shape, self.lanes)
+        starts, counts = self._lane_table
+        return counts[np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(counts) - 1)]
+
+    @cached_property
+    def _lane_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`lane_sets` as arrays (where each begins [m], lanes), made once: every step reads them."""
+        return np.array([a for a, _ in self.lane_sets]), np.array([n for _, n in self.lane_sets])
+
+    def bounds_at(self, x_m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """(right, left) boundary y at x [m]."""
+        left = np.full(np.shape(x_m), self.half_width_m)
+        return left - self.lanes_at(x_m) * self.lane_width_m, left
+
+    def to_dict(self) -> dict:
+        """JSON-ready (floats written as Python's repr: read back bit for bit by :meth:`from_dict`)."""
+        return {"points": self.line.points.tolist(), "loop": self.line.loop, "lanes": self.lanes,
+                "lane_width_m": self.lane_width_m, "lane_sets": [list(a) for a in self.lane_sets]}
+
+    @staticmethod
+    def from_dict(d: dict) -> "LaneMap":
+        """The map :meth:`to_dict` wrote."""
+        line = (Polyline.closed if d["loop"] else Polyline.open)(np.array(d["points"], dtype=float))
+        return LaneMap(line, int(d["lanes"]), float(d["lane_width_m"]),
+                       tuple((float(a), int(n)) for a, n in d["lane_sets"]))
+
+
 def project(line: Polyline, xy: np.ndarray, seg_hint: np.ndarray | None = None,
             window: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest-point projection of points (K, 2) onto the polyline.

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from latent_mpc.config import RoadConfig, Scenario, load_scenario
-from latent_mpc.sim.geometry import Polyline, project, to_global
+from latent_mpc.sim.geometry import LaneMap, Polyline, project, to_global
 
 NETS_DIR = Path(__file__).resolve().parents[2] / "sumo_nets"
 EDGE_COUNT = 4  # the ring is split into 4 edges (SUMO needs distinct from/to nodes)
@@ -292,29 +292,24 @@ class Road:
         """Whether the road is a loop (the ring) rather than an open route."""
         return self.centerline.loop
 
+    @cached_property
+    def lane_map(self) -> LaneMap:
+        """The road as a vehicle's map holds it (reference line, lanes along x): what perception reads."""
+        return LaneMap(self.centerline, self.lanes, self.lane_width_m, self.lane_sets)
+
     @property
     def half_width_m(self) -> float:
         """|y| of the reference lanes' boundaries in the centerline frame [m]."""
-        return self.lanes * self.lane_width_m / 2.0
+        return self.lane_map.half_width_m
 
     def lanes_at(self, x_m: np.ndarray | float) -> np.ndarray:
         """The number of lanes at x (the ring's everywhere) [-]."""
-        x = np.asarray(x_m, dtype=float)
-        if not self.lane_sets:
-            return np.full(x.shape, self.lanes)
-        starts, counts = self._lane_table
-        return counts[np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(counts) - 1)]
-
-    @cached_property
-    def _lane_table(self) -> tuple[np.ndarray, np.ndarray]:
-        """:attr:`lane_sets` as arrays (where each begins [m], lanes), made once: every step reads them."""
-        return np.array([a for a, _ in self.lane_sets]), np.array([n for _, n in self.lane_sets])
+        return self.lane_map.lanes_at(x_m)
 
     def bounds_at(self, x_m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """(right, left) boundary y at x: the lanes are stacked from the left boundary, which is the
         reference lanes' (a lane added or dropped is on the right) [m]."""
-        left = np.full(np.shape(x_m), self.half_width_m)
-        return left - self.lanes_at(x_m) * self.lane_width_m, left
+        return self.lane_map.bounds_at(x_m)
 
     def lane_center_y(self, lane: int, x_m: float | None = None) -> float:
         """y of lane `lane`'s centre (lane 0 is the rightmost, i.e. outermost on a CCW ring), at x on an open

@@ -5,7 +5,8 @@ method knows: it defines the frame) from the ego's own pose, the returns of the 
 the smallest axis-aligned box (x along the road, y across it) that holds its returns and is at least a
 car's size: grown away from the ego behind a face it sees (a rear, a front), both ways along a side
 or a single return. :func:`track` gives each
-object a velocity from the previous scan's objects. The result has Hard/Soft-MPC's obstacle columns
+object a velocity from the previous scan's objects; :func:`perceive` is the three in a row, one scan's step, as
+the platform's ours-plus and the deployed controller run it. The result has Hard/Soft-MPC's obstacle columns
 (x, y, psi, v, length, width), so an MPC can keep clear of what the lidar sees, predicted at constant
 velocity like the oracle's.
 """
@@ -14,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from latent_mpc.sim.geometry import Polyline, project, unwrap
+from latent_mpc.config import LidarConfig
+from latent_mpc.sim.geometry import LaneMap, Polyline, project, unwrap
 
 #: Per object: centre x, y in the centerline frame [m], heading [rad] (0: along the road), speed along the
 #: road [m/s], length, width [m]: ``control.mpc.OBSTACLE_COLUMNS``.
@@ -107,3 +109,15 @@ def track(current: np.ndarray, previous: np.ndarray, dt_s: float, gate_m: float 
         measured = np.clip((cur[i, 0] - prev[j, 0]) / dt_s, 0.0, v_max_mps)
         cur[i, 3] = measured if prev[j, 3] == 0 else prev[j, 3] + gain * (measured - prev[j, 3])
     return cur
+
+
+def perceive(ranges_m: np.ndarray, rel_angles_rad: np.ndarray, lidar: LidarConfig, ego_global: np.ndarray,
+             ego_xy_m: np.ndarray, road: LaneMap, previous: np.ndarray, dt_s: float) -> np.ndarray:
+    """(M, 6) objects (:data:`COLUMNS`) one scan shows, tracked from ``previous`` (the last scan's, ``dt_s``
+    earlier): the returns of beams ``ranges_m`` at ``rel_angles_rad`` placed on the map ``road`` from the ego's
+    pose ``ego_global`` (X, Y, yaw) [m, m, rad] and its position (x, y) in the map's frame ``ego_xy_m`` [m]."""
+    ego_xy = np.asarray(ego_xy_m, dtype=float)[:2]
+    points = returns_in_frame(ranges_m, rel_angles_rad, lidar.range_m, ego_global, float(ego_xy[0]), road.line,
+                              lidar.mount_x_m)
+    bounds = None if road.line.loop else road.bounds_at(points[:, 0])  # a ring's are +-half_width
+    return track(objects(points, road.half_width_m, ego_xy, bounds=bounds), previous, dt_s)
