@@ -80,19 +80,22 @@ def latency(export: Path, episodes: int) -> dict:
     return {k: np.array(v) for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
 
 
-def report(df: pd.DataFrame, lat: dict) -> str:
+def report(df: pd.DataFrame, lat: dict | None) -> str:
     first = df[df.du > 1e-6].groupby("seed").step.min().reindex(df.seed.unique())
+    lines = [
+        "| episodes | steps | max abs z gap | max z gap / range | max (a, delta) gap | steps with (a, delta) within "
+        "1e-6 | first step past 1e-6 (median, min) |", "|---" * 7 + "|",
+        f"| {df.seed.nunique()} | {len(df)} | {df.dz_abs.max():.2e} | {df.dz_rel.max():.2e} | {df.du.max():.2e} | "
+        f"{100 * np.mean(df.du <= 1e-6):.1f} % | {first.median():.0f}, {first.min():.0f} |"]
+    if lat is None:
+        return "\n".join(lines)
     act, solve = lat["act"] * 1e3, lat["solve"] * 1e3
-    return "\n".join([
-        "| episodes | steps | max abs z gap | max z gap / range | steps with (a, delta) within 1e-6 | first step past "
-        "1e-6 (median, min) |", "|---" * 6 + "|",
-        f"| {df.seed.nunique()} | {len(df)} | {df.dz_abs.max():.2e} | {df.dz_rel.max():.2e} | "
-        f"{100 * np.mean(df.du <= 1e-6):.1f} % | {first.median():.0f}, {first.min():.0f} |", "",
-        "| the export driving, one core | steps | act() p50 / p99 / max ms | MPC solve p50 / p99 ms | converged % |",
-        "|---" * 5 + "|",
-        f"| {df.seed.nunique()} episodes | {len(act)} | {np.median(act):.2f} / {np.percentile(act, 99):.2f} / "
-        f"{act.max():.2f} | {np.median(solve):.2f} / {np.percentile(solve, 99):.2f} | "
-        f"{100 * np.mean(lat['converged']):.2f} |"])
+    lines += ["", "| the export driving, one core | steps | act() p50 / p99 / max ms | MPC solve p50 / p99 ms | converged % |",
+              "|---" * 5 + "|",
+              f"| {df.seed.nunique()} episodes | {len(act)} | {np.median(act):.2f} / {np.percentile(act, 99):.2f} / "
+              f"{act.max():.2f} | {np.median(solve):.2f} / {np.percentile(solve, 99):.2f} | "
+              f"{100 * np.mean(lat['converged']):.2f} |"]
+    return "\n".join(lines)
 
 
 def table1(method: str, policy: Path, export: Path, trials: int, out: Path) -> str:
@@ -121,6 +124,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--trials", type=int, default=0)
     ap.add_argument("--out", default=None, help="keep the export and the tables here")
+    ap.add_argument("--latency", action=argparse.BooleanOptionalAction, default=True,
+                    help="time the export driving itself on one core (--no-latency: on a busy machine, skip it)")
     args = ap.parse_args()
     policy = Path(args.policy or default_policy(args.method))
     out = Path(args.out or tempfile.mkdtemp(prefix="deploy-"))
@@ -131,7 +136,7 @@ def main() -> None:
         print(table1(args.method, policy, export, args.trials, out))
     df = equivalence(policy, export, args.episodes)
     df.to_csv(out / "lockstep.csv", index=False)
-    print(report(df, latency(export, args.episodes)))
+    print(report(df, latency(export, args.episodes) if args.latency else None))
 
 
 if __name__ == "__main__":
