@@ -2,8 +2,9 @@
 (no ROS dependency): every ``step_s`` (0.1 s, 10 Hz) read the sensors, act, send the command.
 
 ``python -m latent_mpc.deploy.loop DIR [--cycles N]`` runs it against a stand-in sensor (an empty road
-ahead, the car at 5 m/s) and a stand-in actuator (it prints), reporting deadline overruns. On a vehicle,
-``read_observation`` and ``send_command`` are the node's subscriptions and publisher.
+ahead, the car at 5 m/s; for ours-plus also a stand-in localization on its map) and a stand-in actuator (it
+prints), reporting deadline overruns. On a vehicle, ``read_observation``, ``read_pose`` and ``send_command`` are
+the node's subscriptions and publisher.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from latent_mpc.deploy import Controller
+from latent_mpc.sim.geometry import to_global
 
 
 def standin_observation(manifest: dict, t_s: float) -> np.ndarray:
@@ -26,18 +28,28 @@ def standin_observation(manifest: dict, t_s: float) -> np.ndarray:
     return obs
 
 
-def run(export: str | Path, cycles: int = 50, read_observation=None, send_command=None, verbose: bool = False) -> dict:
-    """``cycles`` control cycles at the export's step length; the loop's timing and the controller's statuses."""
+def standin_pose(c: Controller, t_s: float) -> np.ndarray:
+    """The car on its map's centerline, 5 m/s along it from its start: (X [m], Y [m], yaw [rad])."""
+    X, Y, yaw = to_global(c.road.line, np.array([5.0 * t_s]), np.zeros(1), np.zeros(1))
+    return np.array([X[0], Y[0], yaw[0]])
+
+
+def run(export: str | Path, cycles: int = 50, read_observation=None, send_command=None, read_pose=None,
+        verbose: bool = False) -> dict:
+    """``cycles`` control cycles at the export's step length; the loop's timing and the controller's statuses.
+    ``read_pose``: the ego's pose on the map at time t, for an export that perceives (ours-plus)."""
     c = Controller.load(export)
     period = float(c.manifest["step_s"])
     read_observation = read_observation or (lambda t: standin_observation(c.manifest, t))
+    read_pose = read_pose or (lambda t: standin_pose(c, t))
     send_command = send_command or (lambda a, delta: None)
     c.reset()
     t0 = time.perf_counter()
     overruns, latency = 0, []
     for k in range(cycles):
         deadline = t0 + (k + 1) * period
-        a, delta = c.act(read_observation(k * period))
+        t = k * period
+        a, delta = c.act(read_observation(t), pose=read_pose(t) if c.road is not None else None)
         send_command(a, delta)
         latency.append(c.status.act_time_s)
         if verbose:
