@@ -24,7 +24,9 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.runs import sidecar, study_overview, table1, train_runs
+from latent_mpc.atomic import sha256_file
 from latent_mpc.harness.compare import format_table
+from latent_mpc.harness.stats import bootstrap_interval, iqm
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "analysis" / "results"
@@ -46,6 +48,8 @@ SEED_ROWS = {"ours (0.2)": ("ablations/lrdecay-v50", "ablations/lrdecay-v50-rep"
 SEED_PAGES = ("README.md",)
 #: methods over training seeds on the test block: row label -> a collected folder (``analysis.condense --collect``)
 TEST_SEED_ROWS = {"ours (0.3)": "recipe-045-test", "ours-plus (0.3)": "plus-045-test"}
+#: where the policies behind :data:`TEST_SEED_ROWS` are kept (each row's sha256 must be one of these files')
+SEED_POLICIES = REPO / "policies" / "seeds"
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
            "trials", "seeds", "file", "command", "git_revision", "machine", "policy_sha256")
 
@@ -130,7 +134,8 @@ def seed_policies() -> pd.DataFrame:
 
 def test_seed_policies() -> pd.DataFrame:
     """One row per policy behind :data:`TEST_SEED_ROWS` (each folder's ``tables.csv``), as :func:`seed_policies`;
-    refused unless every row was evaluated at one clean revision on one kind of machine."""
+    refused unless every row was evaluated at one clean revision on one kind of machine, of a policy file kept in
+    :data:`SEED_POLICIES` (by sha256)."""
     t = pd.concat([pd.read_csv(RESULTS / folder / "tables.csv").assign(row=label, study=folder)
                    for label, folder in TEST_SEED_ROWS.items()], ignore_index=True)
     for col in ("git_revision", "machine"):
@@ -139,6 +144,11 @@ def test_seed_policies() -> pd.DataFrame:
     _refuse_dirty(str(t.git_revision.iloc[0]), "seeds on the test block")
     t["policy"] = t.policy.map({"policy": "final", "best_policy": "selected"})
     t["command"] = [_command({"command": json.loads(c)}) for c in t.command]
+    kept = {sha256_file(f) for f in SEED_POLICIES.rglob("*.pt")}
+    missing = t[~t.policy_sha256.isin(kept)]
+    if len(missing):
+        what = ", ".join(f"{r.study}/{r.run} {r.policy} ({r.policy_sha256[:12]})" for r in missing.itertuples())
+        raise TableError(f"seeds on the test block: no policy in {SEED_POLICIES} has the sha256 of {what}")
     return t
 
 
@@ -147,18 +157,27 @@ def render_seeds(t: pd.DataFrame, where: str = "the development trials 1000-1099
     evaluated on ``where``)."""
     lines = ["Made by `make tables` from the committed studies (`analysis/results/`; every policy's "
              f"sha256 and evaluation in `MANIFEST.csv`); {where}, each seed's policies "
-             "selected on validation seeds only.\n",
-             "| method (release) | studies | seeds | selected: success % (per seed) | final: success % (per seed) | "
+             "selected on validation seeds only; mean [95 % bootstrap interval over seeds], IQM (the interquartile "
+             "mean), per seed.\n",
+             "| method (release) | studies | seeds | selected: success % | final: success % | "
              "selected: collisions % | selected: speed m/s |", "|---|---|---|---|---|---|---|"]
     for label, g in t.groupby("row", sort=False):
         sel, fin = g[g.policy == "selected"], g[g.policy == "final"]
-        per = lambda d: " / ".join(f"{v:.0f}" for v in d.success_pct)  # noqa: E731
         seeds = " ".join(r.rsplit("-s", 1)[1] for r in sel.run)
         studies = ", ".join(f"`{x.removeprefix('ablations/')}`" for x in g.study.unique())
-        lines.append(f"| {label} | {studies} | {seeds} | **{sel.success_pct.mean():.1f}** ({per(sel)}) | "
-                     f"**{fin.success_pct.mean():.1f}** ({per(fin)}) | {sel.collision_pct.mean():.1f} | "
+        lines.append(f"| {label} | {studies} | {seeds} | {_over_seeds(sel.success_pct)} | "
+                     f"{_over_seeds(fin.success_pct)} | {sel.collision_pct.mean():.1f} | "
                      f"{sel.mean_speed_mps.mean():.2f} |")
     return "\n".join(lines) + "\n"
+
+
+def _over_seeds(values: pd.Series) -> str:
+    """A method's success over its seeds: the mean in bold, its 95 % percentile-bootstrap interval over seeds, the
+    IQM and the seeds' own values."""
+    v = values.to_numpy(dtype=float)
+    lo, hi = bootstrap_interval(v, lambda x, axis=-1: x.mean(axis=axis))
+    per = " / ".join(f"{x:.0f}" for x in v)
+    return f"**{v.mean():.1f}** [{lo:.1f}, {hi:.1f}], IQM {iqm(v):.1f} ({per})"
 
 
 def _manifest_row(table: str, method: str, r, file: str, command: str, revision: str, machine: str,

@@ -30,17 +30,25 @@ def test_the_manifest_names_each_row_with_its_revision_machine_and_policy_hashes
     assert (test.policy_sha256.str.len() == 64).all() and test.git_revision.nunique() == test.machine.nunique() == 1
 
 
-def test_seeds_on_the_test_block_from_two_kinds_of_machine_are_refused(tmp_path, monkeypatch):
+def test_seeds_on_the_test_block_from_two_kinds_of_machine_or_of_unkept_policies_are_refused(tmp_path, monkeypatch):
+    kept = tmp_path / "policies"
+    kept.mkdir()
+    (kept / "ours-s1-policy.pt").write_bytes(b"a policy")
+    sha = tables.sha256_file(kept / "ours-s1-policy.pt")
     for folder, machine in (("a", "AMD EPYC; numpy SIMD X86_V3"), ("b", "AMD EPYC; numpy SIMD X86_V3, AVX512_SKX")):
         (tmp_path / folder).mkdir()
         pd.DataFrame([{"run": "ours-s1", "policy": "policy", "git_revision": "ab" * 20, "machine": machine,
-                       "command": "[]"}]).to_csv(tmp_path / folder / "tables.csv", index=False)
+                       "command": "[]", "policy_sha256": sha}]).to_csv(tmp_path / folder / "tables.csv", index=False)
     monkeypatch.setattr(tables, "RESULTS", tmp_path)
+    monkeypatch.setattr(tables, "SEED_POLICIES", kept)
     monkeypatch.setattr(tables, "TEST_SEED_ROWS", {"x": "a", "y": "b"})
     with pytest.raises(tables.TableError, match="more than one machine"):
         tables.test_seed_policies()
     monkeypatch.setattr(tables, "TEST_SEED_ROWS", {"x": "a"})
     assert len(tables.test_seed_policies()) == 1
+    (kept / "ours-s1-policy.pt").write_bytes(b"another policy")  # the file evaluated is no longer kept
+    with pytest.raises(tables.TableError, match="no policy in .* has the sha256 of a/ours-s1 final"):
+        tables.test_seed_policies()
 
 
 def test_a_block_needs_its_markers_and_a_dirty_source_is_refused(tmp_path, monkeypatch):
