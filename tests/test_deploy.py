@@ -181,6 +181,7 @@ def test_the_harness_drives_with_an_export(exports, tmp_path):
     assert row.method == "ours" and row.solves > 0 and row.converged_pct >= 99
     info = json.loads((out / "run.json").read_text())
     assert info["policy_interfaces"]["ours"]["export"] == str(exports / "ours") and info["policy_sha256"]["ours"]
+    assert info["wall_s"] > 0 and info["finished_utc"] >= info["started_utc"]  # how long the comparison took
 
 
 @pytest.mark.parametrize("method", ["ours", "ours-plus"])

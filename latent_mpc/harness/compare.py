@@ -14,6 +14,7 @@ import dataclasses
 import json
 import logging
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -242,9 +243,11 @@ def compare(cfg: Config, methods: list[str], policies: dict[str, str | None], ou
         run = new_run_dir("compare", cfg.eval.seed, out)
         policies = _policy_files(methods, policies)
         write_run_info(run, cfg, cfg.eval.seed, {"kind": "compare", "methods": methods, **_policy_record(policies)})
+    t0 = time.perf_counter()
     rows, steps, veh = evaluate_methods(cfg, methods, policies, "compare", JobStore(run / "jobs"))
     table = summarize(rows, cfg.eval)
-    _write(run, rows, steps, veh, table, {})
+    _write(run, rows, steps, veh, table, {"finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                          "wall_s": round(time.perf_counter() - t0, 1)})  # this invocation's trials
     write_text(run / "table.md", format_table(table) + "\n")
     shutil.rmtree(run / "jobs")  # everything is in the tables now
     return run
