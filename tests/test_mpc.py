@@ -58,13 +58,30 @@ def test_cost_of_the_returned_plan_and_bounds(fast):
 
 def test_z_mapping():
     x_ref, q_ref, clipped = decode_z(np.array([10, 2, 0.1, 7, 1, 0.5, 0, 2]), np.array([100.0, 0, 0, 0]), MPCConfig())
-    assert x_ref.tolist() == pytest.approx([110, 2, 0.1, 7])
-    assert q_ref.tolist() == pytest.approx([100, 50, 0, 20])  # proportions of Q_x
+    assert x_ref.tolist() == pytest.approx([110, 2, 0.1, 7], abs=1e-6)  # z on its 2^-20 grid
+    assert q_ref.tolist() == pytest.approx([100, 50, 0, 20], abs=1e-4)  # proportions of Q_x
     assert not clipped
     _, _, clipped = decode_z(np.array([99, 0, 0, 0, 0, 0, 0, 60]), np.zeros(4), MPCConfig())
     assert clipped
     with pytest.raises(MPCInputError):
         decode_z(np.array([np.nan] * 8), np.zeros(4), MPCConfig())
+
+
+def test_z_is_rounded_to_its_grid_so_last_bits_do_not_reach_the_plan():
+    """Two actors' outputs that differ in their last bits (ONNX and torch sum in other orders) decode alike;
+    the rounding moves z by at most half a grid step and never past the ranges."""
+    from latent_mpc.control.mpc import Z_GRID
+
+    cfg, x0 = MPCConfig(), np.array([100.0, 0.5, 0.0, 6.0])
+    low, high = (np.array(b) for b in cfg.ranges.low_high())
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        z = rng.uniform(low, high)
+        a, b = decode_z(z, x0, cfg), decode_z(z * (1 + 4e-15), x0, cfg)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        assert np.all(np.abs(a[0][1:] - z[1:4]) <= Z_GRID / 2) and abs(a[0][0] - x0[0] - z[0]) <= Z_GRID
+    x_ref, q_ref, clipped = decode_z(high + 1.0, x0, cfg)  # past the ranges: on their edge, and said so
+    assert clipped and np.all(x_ref[1:] <= high[1:4]) and np.all(np.abs(x_ref[1:] - high[1:4]) <= Z_GRID / 2)
 
 
 def test_lateral_reference_moves_the_plan_and_zero_q_recovers_goal_only(fast, paper):

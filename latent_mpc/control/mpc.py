@@ -111,15 +111,24 @@ def converged(stats: dict) -> bool:
     return bool(stats.get("success", False)) and stats.get("return_status") != "Solved_To_Acceptable_Level"
 
 
+#: the grid z is rounded to before the MPC reads it, in z's own units (2^-20: about 1e-6 m, rad, m/s or weight);
+#: scaling by a power of two and rounding are exact, so two float64 implementations of one actor (the platform's,
+#: an exported ONNX graph) whose outputs differ in their last bits give the same plan, which the nonconvex MPC
+#: would otherwise part from within tens of steps (docs/deployment.md)
+Z_GRID = 2.0**-20
+
+
 def decode_z(z: np.ndarray, x0: np.ndarray, cfg: MPCConfig) -> tuple[np.ndarray, np.ndarray, bool]:
-    """z -> (x_ref, Q_ref, clipped): Section IV-B's x_ref = z_x + x, Q_ref = z_Q (.) Q_x, Table II ranges."""
+    """z -> (x_ref, Q_ref, clipped): Section IV-B's x_ref = z_x + x, Q_ref = z_Q (.) Q_x, Table II ranges; z is
+    rounded to :data:`Z_GRID`, then clipped to the ranges (``clipped``: whether the ranges cut z)."""
     z = np.asarray(z, dtype=float).reshape(-1)
     if z.shape != (8,) or not np.all(np.isfinite(z)):
         raise MPCInputError(f"z must be 8 finite numbers, got {z!r}")
     low, high = (np.array(b) for b in cfg.ranges.low_high())
     zc = np.clip(z, low, high)
-    x_ref = np.array([x0[0] + zc[0], zc[1], zc[2], zc[3]])
-    return x_ref, zc[4:] * np.array(cfg.q_x), bool(np.any(zc != z))
+    zq = np.clip(np.round(z / Z_GRID) * Z_GRID, low, high)
+    x_ref = np.array([x0[0] + zq[0], zq[1], zq[2], zq[3]])
+    return x_ref, zq[4:] * np.array(cfg.q_x), bool(np.any(zc != z))
 
 
 #: The problems built in this process, by (variant, config, road half-width, compile switch, cache): building

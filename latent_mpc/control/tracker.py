@@ -14,17 +14,6 @@ from latent_mpc.config import EgoConfig, MPCConfig
 from latent_mpc.control.fallback import PlanFollower
 from latent_mpc.control.mpc import MPCInputError, MPCSolution, ReferenceMPC
 
-#: the grid a decision is rounded to before the MPC reads it, in z's own units (2^-20: about 1e-6 m, rad, m/s
-#: or weight); scaling by a power of two and rounding are exact, so two float64 implementations of one actor
-#: (the platform's, an exported ONNX graph) whose outputs differ in their last bits give the same plan, which the
-#: nonconvex MPC would otherwise part from within tens of steps (docs/deployment.md)
-Z_GRID = 2.0**-20
-
-
-def quantize(z) -> np.ndarray:
-    """``z`` rounded to :data:`Z_GRID` (NaN and inf stay what they are)."""
-    return np.round(np.asarray(z, dtype=float) / Z_GRID) * Z_GRID
-
 
 def goal_state(x_goal_m: float, x_m: float, cfg: MPCConfig, reference: bool = False) -> np.ndarray:
     """x_g: the goal point on the road centre (``x_goal_m`` along it), aligned with the road, at
@@ -56,10 +45,8 @@ class ReferenceTracker:
                 obstacles: np.ndarray | None = None) -> tuple[np.ndarray, str, MPCSolution | None, bool]:
         """(control, source, the solve or None, whether z was unusable) for decision ``z`` from the frenet
         state (x [m], y [m], psi [rad], v [m/s]) with the goal at ``x_goal_m`` (and, for a GuardedMPC, the
-        ``obstacles`` (K, 6) to keep clear of). z is rounded to :data:`Z_GRID`; a non-finite z is not solved (the
-        fallback acts)."""
-        z = quantize(z)
-        nonfinite = not np.all(np.isfinite(z))
+        ``obstacles`` (K, 6) to keep clear of). A non-finite z is not solved (the fallback acts)."""
+        nonfinite = not np.all(np.isfinite(np.asarray(z, dtype=float)))
         try:
             goal = goal_state(x_goal_m, frenet[0], self.mpc.cfg, reference=True)
             sol = None if nonfinite else self.mpc.solve(frenet, self.u_prev, goal, z, obstacles)
