@@ -1,12 +1,11 @@
-"""The ship rule of the adopted recipe (docs/training.md): of a study's selected and final policies, those whose
-lateral reference varies (y_ref std >= 1 m) and leads more than half of the lane changes (no other crossing
-within 2 s) over their own validation episodes are eligible; the eligible one with the highest validation in
-its run's evals.csv is shipped. Reads no Table I number.
+"""The shipped-policy rule, one for both learners (docs/training.md; written 2026-12-21, before any candidate was
+evaluated on the test block; it replaces ours' references-gated rule of 0.2 and Vanilla-RL's best-of-seeds-0-2,
+in git at 394ee38): of a learner's selected policies over its recipe's seeds, the one with the highest validation
+success in its run's ``evals.csv``; exact ties go to the higher success on its run's tie-break episodes (a run
+that had none ranks after one that had), then to the lower seed. It reads no test-block number.
 
-Each policy's validation episodes with per-step logs must be in ``REFS/<run>-<best_policy|policy>/`` (``python
--m latent_mpc compare --methods ours --policy-ours RUN/WHICH.pt --trials 50 --seed 100000 --traffic simplified
---workers 2 --out REFS/<run>-<which>``). Run: ``.venv/bin/python analysis/ship_rule.py STUDY REFS [--ship]``;
-writes ``REFS/candidates.csv``; ``--ship`` runs ``latent_mpc ship`` on the winner.
+Run: ``.venv/bin/python analysis/ship_rule.py STUDY [STUDY ...] [--ship]`` (studies of run folders, as ``make
+study`` leaves them): prints the ranking; ``--ship`` runs ``latent_mpc ship`` on the winner's selected policy.
 """
 
 from __future__ import annotations
@@ -19,53 +18,38 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis import runs
 
-MIN_Y_REF_STD_M = 1.0  # [m] the learning issue's "uses its references"
-MIN_LED_PCT = 50.0  # [%] of isolated lane changes with y_ref already on the new lane's side 1 s before
-
-
-def candidates(study: Path, refs: Path) -> pd.DataFrame:
-    """One row per distinct policy file (a selected policy saved at the final step counts once)."""
+def ranking(studies: list[Path]) -> pd.DataFrame:
+    """One row per run of ``studies`` (its selected policy), best first by the rule; refused when the runs are
+    of more than one method."""
     rows = []
-    for run in sorted(p for p in study.iterdir() if (p / "evals.csv").exists()):
-        ev = pd.read_csv(run / "evals.csv").set_index("step")
-        for which in ("best_policy", "policy"):
-            r = refs / f"{run.name}-{which}"
-            step = json.loads((run / f"{which}.json").read_text())["step"]
-            rows.append(dict(run=run.name, which=which, step=step, validation_pct=100 * ev.success_rate[step],
-                             rerun_pct=runs.table(r).iloc[0].success_pct, **runs.reference_use(r, "ours").figures))
-    df = pd.DataFrame(rows).drop_duplicates(["run", "step"]).reset_index(drop=True)
-    return df.assign(eligible=eligible(df))
-
-
-def eligible(df: pd.DataFrame) -> pd.Series:
-    """Whether each policy uses its lateral reference (enough spread, and leading the lane changes)."""
-    return (df.y_ref_std_m >= MIN_Y_REF_STD_M) & (df.led_pct > MIN_LED_PCT)
-
-
-def winner(df: pd.DataFrame) -> pd.Series:
-    """The eligible policy with the highest validation; an exact tie is refused (decide it on tie-break episodes)."""
-    el = df[eligible(df)]
-    top = el[el.validation_pct == el.validation_pct.max()]
-    if len(top) != 1:
-        raise SystemExit(f"{len(top)} eligible policies share the best validation: decide on tie-break episodes")
-    return top.iloc[0]
+    for study in studies:
+        for run in sorted(p for p in Path(study).iterdir() if (p / "evals.csv").exists()):
+            side = json.loads((run / "best_policy.json").read_text())
+            ev = pd.read_csv(run / "evals.csv").set_index("step")
+            tb = pd.read_csv(run / "tiebreaks.csv") if (run / "tiebreaks.csv").exists() else pd.DataFrame()
+            tb = tb[tb.selected.astype(bool)] if len(tb) else tb
+            rows.append({"study": str(study), "run": run.name, "method": side["method"], "seed": int(side["seed"]),
+                         "step": int(side["step"]), "validation_pct": 100 * float(ev.success_rate[side["step"]]),
+                         "tiebreak_pct": 100 * float(tb.success_rate.iloc[-1]) if len(tb) else float("nan")})
+    df = pd.DataFrame(rows)
+    if df.method.nunique() != 1:
+        raise SystemExit(f"the rule ranks one learner's runs; these are of {sorted(df.method.unique())}")
+    return df.sort_values(["validation_pct", "tiebreak_pct", "seed"], ascending=[False, False, True],
+                          na_position="last").reset_index(drop=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("study", type=Path)
-    ap.add_argument("refs", type=Path)
+    ap.add_argument("studies", type=Path, nargs="+")
     ap.add_argument("--ship", action="store_true", help="ship the winner (python -m latent_mpc ship)")
     a = ap.parse_args()
-    df = candidates(a.study, a.refs)
-    df.to_csv(a.refs / "candidates.csv", index=False)
+    df = ranking(a.studies)
     print(df.round(2).to_string(index=False))
-    w = winner(df)
-    print(f"ship: {w.run} {w.which} (step {w.step}, validation {w.validation_pct:.0f} %)")
+    w = df.iloc[0]
+    print(f"ship: {w.run} best_policy (step {w.step}, validation {w.validation_pct:.0f} %)")
     if a.ship:
-        cmd = [sys.executable, "-m", "latent_mpc", "ship", str(a.study / w.run), "--which", w.which]
+        cmd = [sys.executable, "-m", "latent_mpc", "ship", str(Path(w.study) / w.run), "--which", "best_policy"]
         subprocess.run(cmd, check=True)
 
 

@@ -215,20 +215,36 @@ def test_reference_leads_measures_the_lead_and_drops_weaving_with_isolated_s():
     assert clean.t.iloc[0] == pytest.approx(6.8, abs=0.11) and clean.lead_m.iloc[0] > 1.0
 
 
-def test_the_ship_rule_ships_the_best_validated_policy_that_uses_its_references():
-    """The 98 % policy with a pinned y_ref is passed over, a spread y_ref that does not lead is not enough, the best
-    validation of the rest wins, and an exact tie is refused rather than decided by order."""
+def test_the_ship_rule_ranks_by_validation_then_tie_breaks_then_the_lower_seed(tmp_path):
+    """One rule for both learners: the best validation wins; at an exact tie the run whose tie-break episodes went
+    better, a run without any after one with them, then the lower seed; another learner's run is refused."""
+    import json
+
     import pandas as pd
 
     from analysis import ship_rule
 
-    df = pd.DataFrame({"run": ["s18", "s18", "s19", "s20"], "which": ["best_policy", "policy", "best_policy", "policy"],
-                       "validation_pct": [98.0, 92.0, 96.0, 84.0], "y_ref_std_m": [0.28, 2.23, 2.1, 2.5],
-                       "led_pct": [61.0, 82.0, 40.0, 76.0]})
-    assert list(ship_rule.eligible(df)) == [False, True, False, True]
-    assert tuple(ship_rule.winner(df)[["run", "which"]]) == ("s18", "policy")
-    with pytest.raises(SystemExit, match="share the best validation"):
-        ship_rule.winner(df.assign(validation_pct=[98.0, 92.0, 96.0, 92.0]))
+    def run(name, seed, evals, step, tiebreak=None, method="vanilla-rl"):
+        d = tmp_path / "study" / name
+        d.mkdir(parents=True)
+        pd.DataFrame({"step": [5000, 10000], "success_rate": evals}).to_csv(d / "evals.csv", index=False)
+        (d / "best_policy.json").write_text(json.dumps({"method": method, "seed": seed, "step": step}))
+        if tiebreak is not None:
+            pd.DataFrame({"round": [1, 1], "step": [5000, 10000], "success_rate": tiebreak,
+                          "selected": [tiebreak[0] >= tiebreak[1], tiebreak[0] < tiebreak[1]]}).to_csv(
+                d / "tiebreaks.csv", index=False)
+
+    run("vanilla-rl-s21", 21, [0.9, 0.9], 5000, tiebreak=[0.81, 0.78])
+    run("vanilla-rl-s19", 19, [0.9, 0.7], 5000)
+    run("vanilla-rl-s18", 18, [0.5, 0.9], 10000)
+    run("vanilla-rl-s23", 23, [0.95, 0.2], 5000)
+    run("vanilla-rl-s20", 20, [0.9, 0.9], 10000, tiebreak=[0.80, 0.84])
+    order = ship_rule.ranking([tmp_path / "study"])
+    assert list(order.seed) == [23, 20, 21, 18, 19]
+    assert order.validation_pct.iloc[0] == 95.0 and order.tiebreak_pct.iloc[1] == 84.0
+    run("ours-s1", 1, [1.0, 0.2], 5000, method="ours")
+    with pytest.raises(SystemExit, match="one learner"):
+        ship_rule.ranking([tmp_path / "study"])
 
 
 def test_a_condensed_study_reads_as_its_run_folders(tmp_path, monkeypatch):
