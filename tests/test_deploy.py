@@ -102,7 +102,7 @@ def test_the_decision_is_held_and_the_status_says_what_acted(exports):
     rng = np.random.default_rng(1)
     decided = []
     for k in range(12):
-        a, delta = c.act(_obs(c, rng))
+        a, delta = c.act(_obs(c, rng), pose=(1.0, 2.0, 0.3))  # ours has no map: a pose is not read
         decided.append(c.status.decided)
         assert np.isfinite([a, delta]).all() and c.status.source in ("mpc", "shifted", "stop")
         assert c.status.converged == (c.status.source == "mpc") and c.status.act_time_s > 0

@@ -189,10 +189,10 @@ class Controller:
                                  0 if seen is None else len(seen))
         return float(u[0]), float(u[1])
 
-    def _state(self, o: np.ndarray, pose: np.ndarray | None) -> tuple[np.ndarray, float]:
+    def _state(self, o: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, float]:
         """The MPC's state and goal [m] from the observation: x = 0 and the goal at its distance, or on a map the
         pose's (x, y, psi) in its frame (x on the lap nearest the last step's) with the observation's speed."""
-        if pose is None:
+        if self.road is None:  # no map (ours): the pose, if given, is not read
             return np.array([0.0, o[1], o[2], o[3]], dtype=np.float64), float(o[0])
         x, y, psi, _ = to_frenet(self.road.line, pose[0], pose[1], pose[2], self._x_m)
         self._x_m = float(x[0])
