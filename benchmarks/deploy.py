@@ -90,8 +90,8 @@ def report(df: pd.DataFrame, lat: dict | None) -> str:
     if lat is None:
         return "\n".join(lines)
     act, solve = lat["act"] * 1e3, lat["solve"] * 1e3
-    lines += ["", "| the export driving, one core | steps | act() p50 / p99 / max ms | MPC solve p50 / p99 ms | converged % |",
-              "|---" * 5 + "|",
+    lines += ["", "| the export driving, one core | steps | act() p50 / p99 / max ms | MPC solve p50 / p99 ms | "
+              "converged % |", "|---" * 5 + "|",
               f"| {df.seed.nunique()} episodes | {len(act)} | {np.median(act):.2f} / {np.percentile(act, 99):.2f} / "
               f"{act.max():.2f} | {np.median(solve):.2f} / {np.percentile(solve, 99):.2f} | "
               f"{100 * np.mean(lat['converged']):.2f} |"]
@@ -104,8 +104,8 @@ def table1(method: str, policy: Path, export: Path, trials: int, out: Path) -> s
     for name, pol in (("platform", policy), ("export", export)):
         runs[name] = out / f"table1-{name}"
         if not (runs[name] / "table.csv").exists():
-            assert cli(["compare", "--methods", method, f"--policy-{method}", str(pol), "--trials", str(trials), "--seed",
-                        "1000", "--workers", "2", "--eval.log-steps", "false", "--out", str(runs[name])]) == 0
+            assert cli(["compare", "--methods", method, f"--policy-{method}", str(pol), "--trials", str(trials),
+                        "--seed", "1000", "--workers", "2", "--eval.log-steps", "false", "--out", str(runs[name])]) == 0
     ep = {k: pd.read_csv(v / "episodes.csv").set_index("seed") for k, v in runs.items()}
     tab = {k: pd.read_csv(v / "table.csv").iloc[0] for k, v in runs.items()}
     same = int((ep["platform"].reason == ep["export"].reason).sum())

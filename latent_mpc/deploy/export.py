@@ -3,9 +3,10 @@
 Writes ``actor.onnx`` (the deterministic policy with its observation scaling and action mapping inside,
 in float64: ``learning.sac.DeterministicPolicy``, what the platform acts with in evaluation), for ours and
 ours-plus ``mpc/`` (the reference MPC's CasADi functions, serialized: the fatrop solver, its roll-outs, cost and
-trajectory maps and the bounds; ours-plus' GuardedMPC with its clearance slots), for ours-plus ``map.json`` (the
-road its perception places the lidar's returns on: ``sim.geometry.LaneMap``), and ``manifest.json`` (layout, ranges, hold, step length, vehicle, MPC
-settings, the sha256 of every file, the source policy and revision). The ONNX graph is checked against the
+trajectory maps and the bounds; ours-plus' GuardedMPC with its clearance slots), for ours-plus ``map.json``
+(the road its perception places the lidar's returns on: ``sim.geometry.LaneMap``), and ``manifest.json``
+(layout, ranges, hold, step length, vehicle, MPC settings, the sha256 of every file, the source policy and
+revision). The ONNX graph is checked against the
 platform's policy on random observations before the export is written. This module runs on the platform (torch, SUMO);
 ``latent_mpc.deploy.runtime`` reads what it writes.
 """
