@@ -103,10 +103,11 @@ def test_ours_plus_trains_and_its_policy_drives_in_compare(tmp_path):
 
     t = pd.read_csv(out / "table.csv")
     assert list(t.method) == ["ours-plus"] and t.converged_pct.iloc[0] >= 95.0
-    with pytest.raises(Exception, match="not exportable yet"):
-        from latent_mpc.deploy.export import export
+    from latent_mpc.deploy import Controller
+    from latent_mpc.deploy.export import export
 
-        export(run / "policy.pt", tmp_path / "exp", "ours-plus")
+    c = Controller.load(export(run / "policy.pt", tmp_path / "exp", "ours-plus"))  # deployable, with its map
+    assert c.manifest["method"] == "ours-plus" and c.road is not None and c.manifest["perception"]["map"] == "map.json"
     steps = pd.read_parquet(out / "steps.parquet").dropna(subset=["perceived"])  # what its constraints saw
     assert len(steps) > 20 and (steps.seen_X.map(len) == steps.perceived).all()
     from latent_mpc.harness.render import EpisodeLog, render_png
