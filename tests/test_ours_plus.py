@@ -2,7 +2,6 @@
 
 import gymnasium as gym
 import numpy as np
-import pytest
 
 from latent_mpc.config import make_config
 from latent_mpc.harness.train import train
