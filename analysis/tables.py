@@ -47,7 +47,8 @@ SEED_ROWS = {"ours (0.2)": ("ablations/lrdecay-v50", "ablations/lrdecay-v50-rep"
              "vanilla-rl (0.2)": ("ablations/vanilla-s18-20", "ablations/vanilla-s21-23")}
 SEED_PAGES = ("README.md",)
 #: methods over training seeds on the test block: row label -> a collected folder (``analysis.condense --collect``)
-TEST_SEED_ROWS = {"ours (0.3)": "recipe-045-test", "ours-plus (0.3)": "plus-045-test"}
+TEST_SEED_ROWS = {"ours (0.3)": "recipe-046-test", "ours-plus (0.3)": "plus-046-test",
+                  "vanilla-rl (0.3)": "vanilla-046-test"}
 #: where the policies behind :data:`TEST_SEED_ROWS` are kept (each row's sha256 must be one of these files')
 SEED_POLICIES = REPO / "policies" / "seeds"
 COLUMNS = ("table", "method", "success_pct", "collision_pct", "timeout_pct", "mean_speed_mps", "converged_pct",
