@@ -36,7 +36,7 @@ TABLES = {
     "headline": ("compare-test-e945d39", ("README.md", "docs/results.md")),
     "dev": ("compare-dev-e945d39", ("README.md", "docs/results.md")),
     "winding": ("compare-winding-test-49de0f1", ("docs/results.md",)),
-    "lanedrop": ("compare-lanedrop-test-e945d39", ("docs/results.md",)),
+    "lanedrop": ("compare-lanedrop-test-5cb9837", ("docs/results.md",)),
     "merge": ("compare-merge-test-3e53226", ("docs/results.md",)),
 }
 #: blocks made from the committed training studies (``analysis.runs.study_overview``), not from one comparison
