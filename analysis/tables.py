@@ -26,7 +26,7 @@ import pandas as pd
 from analysis.runs import sidecar, study_overview, table1, train_runs
 from latent_mpc.atomic import sha256_file
 from latent_mpc.harness.compare import format_table
-from latent_mpc.harness.stats import bootstrap_interval, iqm
+from latent_mpc.harness.stats import over_seeds
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "analysis" / "results"
@@ -175,10 +175,9 @@ def render_seeds(t: pd.DataFrame, where: str = "the development trials 1000-1099
 def _over_seeds(values: pd.Series) -> str:
     """A method's success over its seeds: the mean in bold, its 95 % percentile-bootstrap interval over seeds, the
     IQM and the seeds' own values."""
-    v = values.to_numpy(dtype=float)
-    lo, hi = bootstrap_interval(v, lambda x, axis=-1: x.mean(axis=axis))
-    per = " / ".join(f"{x:.0f}" for x in v)
-    return f"**{v.mean():.1f}** [{lo:.1f}, {hi:.1f}], IQM {iqm(v):.1f} ({per})"
+    o = over_seeds(values)
+    per = " / ".join(f"{x:.0f}" for x in values)
+    return f"**{o['mean']:.1f}** [{o['mean_lo']:.1f}, {o['mean_hi']:.1f}], IQM {o['iqm']:.1f} ({per})"
 
 
 def _manifest_row(table: str, method: str, r, file: str, command: str, revision: str, machine: str,

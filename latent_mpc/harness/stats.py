@@ -34,3 +34,10 @@ def bootstrap_interval(values, statistic, seed: int = 0, level: float = 0.95) ->
     res = stats.bootstrap((values,), statistic, n_resamples=BOOTSTRAP, confidence_level=level, method="percentile",
                           rng=np.random.default_rng(seed))
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def over_seeds(values) -> dict[str, float]:
+    """One method's success over its seeds: the mean and the IQM, each with its percentile-bootstrap interval."""
+    v = np.asarray(values, dtype=float)
+    (lo, hi), (ilo, ihi) = bootstrap_interval(v, np.mean), bootstrap_interval(v, iqm)
+    return {"mean": float(v.mean()), "mean_lo": lo, "mean_hi": hi, "iqm": iqm(v), "iqm_lo": ilo, "iqm_hi": ihi}

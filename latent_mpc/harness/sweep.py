@@ -27,7 +27,7 @@ from latent_mpc.config import TRAINABLE, Config, ConfigError, make_config, parse
 from latent_mpc.harness.compare import compare, release_env
 from latent_mpc.harness.dispatch import Job, run_jobs, session
 from latent_mpc.harness.rundir import new_run_dir, write_run_info
-from latent_mpc.harness.stats import bootstrap_interval, iqm
+from latent_mpc.harness.stats import over_seeds
 
 log = logging.getLogger(__name__)
 WHICH = {"policy": "final", "best_policy": "selected"}  # a run's policy files and their names in the tables
@@ -98,12 +98,11 @@ def _aggregate(table: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
             col = f"{tag}_test_success_pct"
             if col not in g:
                 continue
-            v = g[col].to_numpy(dtype=float)
-            lo, hi = bootstrap_interval(v, np.mean)
-            ilo, ihi = bootstrap_interval(v, iqm)
-            agg.append({**dict(zip(["method", *keys], values)), "policy": tag, "seeds": len(v),
-                        "mean_success_pct": v.mean(), "mean_ci_low_pct": lo, "mean_ci_high_pct": hi,
-                        "iqm_success_pct": iqm(v), "iqm_ci_low_pct": ilo, "iqm_ci_high_pct": ihi,
+            o = over_seeds(g[col])
+            agg.append({**dict(zip(["method", *keys], values)), "policy": tag, "seeds": len(g),
+                        "mean_success_pct": o["mean"], "mean_ci_low_pct": o["mean_lo"],
+                        "mean_ci_high_pct": o["mean_hi"], "iqm_success_pct": o["iqm"], "iqm_ci_low_pct": o["iqm_lo"],
+                        "iqm_ci_high_pct": o["iqm_hi"],
                         "mean_speed_mps": g[f"{tag}_test_speed_mps"].mean()})
     return pd.DataFrame(agg)
 
