@@ -88,7 +88,7 @@ def export(policy: str | Path, out: str | Path, method: str, cfg: Config | None 
                    "low": agent.low.tolist(), "high": agent.high.tolist()},
         "decision_every": agent.every, "step_s": cfg.env.step_s, "vehicle": to_dict(cfg.env.ego),
         "mpc": to_dict(cfg.mpc) if planned else None,
-        "perception": {"map": MAP, "step_s": cfg.env.step_s} if method == "ours-plus" else None,
+        "perception": {"map": MAP} if method == "ours-plus" else None,
         "source": {"policy": str(policy), "policy_sha256": sha256_file(policy),
                    "run": source.get("source_run"), "git_revision": source.get("git_revision"),
                    "training": {k: source.get(k) for k in ("command", "seed")}},

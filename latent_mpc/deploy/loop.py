@@ -39,7 +39,7 @@ def run(export: str | Path, cycles: int = 50, read_observation=None, send_comman
     """``cycles`` control cycles at the export's step length; the loop's timing and the controller's statuses.
     ``read_pose``: the ego's pose on the map at time t, for an export that perceives (ours-plus)."""
     c = Controller.load(export)
-    period = float(c.manifest["step_s"])
+    period = c.step_s
     read_observation = read_observation or (lambda t: standin_observation(c.manifest, t))
     read_pose = read_pose or (lambda t: standin_pose(c, t))
     send_command = send_command or (lambda a, delta: None)

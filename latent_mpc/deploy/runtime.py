@@ -97,6 +97,7 @@ class Controller:
         self.mpc_cfg, self.ego, self.road = mpc_cfg, ego, road
         self.lidar = build(LidarConfig, manifest["observation"]["lidar"])
         self._beams = beam_angles(self.lidar)
+        self.step_s = float(manifest["step_s"])  # also the time between two scans perception tracks across
         self.obs_size = int(manifest["observation"]["size"])
         self.every = int(manifest["decision_every"])
         self._input = actor.get_inputs()[0].name
@@ -181,7 +182,7 @@ class Controller:
             if self.road is not None:
                 seen = self._seen = perceive(o[4:4 + self.lidar.beams], self._beams, self.lidar, pose,
                                              np.asarray(frenet, dtype=np.float64)[:2], self.road, self._seen,
-                                             float(self.manifest["perception"]["step_s"]))
+                                             self.step_s)
             u, source, self.solution, _ = self._tracker.control(self._decision, frenet, float(x_goal_m), seen)
             sol = self.solution
             ok, solve = bool(sol is not None and sol.success), sol.solve_time_s if sol is not None else float("nan")
