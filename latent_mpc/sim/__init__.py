@@ -26,19 +26,13 @@ __all__ = ["ENV_ID", "ROAD_ENV_ID", "ORACLE_COLUMNS", "REASONS", "REWARD_TERMS",
 def __getattr__(name: str):
     """The simulator's names, imported on first use."""
     if name in ("ORACLE_COLUMNS", "REASONS", "REWARD_TERMS", "RingRoadEnv"):
-        from latent_mpc.sim import env
-
-        return getattr(env, name)
-    if name == "NetError":
-        from latent_mpc.sim.network import NetError
-
-        return NetError
-    if name == "SumoError":
-        from latent_mpc.sim.sumo import SumoError
-
-        return SumoError
-    if name == "TrafficError":
-        from latent_mpc.sim.traffic import TrafficError
-
-        return TrafficError
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        from latent_mpc.sim import env as module
+    elif name == "NetError":
+        from latent_mpc.sim import network as module
+    elif name == "SumoError":
+        from latent_mpc.sim import sumo as module
+    elif name == "TrafficError":
+        from latent_mpc.sim import traffic as module
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(module, name)
